@@ -1,0 +1,34 @@
+"""groupplan: plan and control large groups of robots as one.
+
+N robots are abstracted to a group state g (mean and covariance, or mean and variance) on a
+manifold whose dimension does not grow with N; trajectories are planned on that manifold and
+tracked by every robot with the decoupled minimum-energy law.
+"""
+
+from .abstraction import BOUND_MODES as BOUND_MODES
+from .abstraction import GroupState as GroupState
+from .abstraction import containment_margin as containment_margin
+from .abstraction import containment_rho as containment_rho
+from .abstraction import group_state as group_state
+from .abstraction import jacobian as jacobian
+from .abstraction import pack as pack
+from .abstraction import unpack as unpack
+from .abstraction import vector_size as vector_size
+from .control import decoupled_velocity as decoupled_velocity
+from .control import energy_rate as energy_rate
+from .control import group_velocity as group_velocity
+from .control import law_gain as law_gain
+from .control import lyapunov_gain as lyapunov_gain
+from .control import paper_gain_2d as paper_gain_2d
+from .control import qp_velocity as qp_velocity
+from .control import robot_energy as robot_energy
+from .control import robot_velocity as robot_velocity
+from .errors import DegenerateConfigurationError as DegenerateConfigurationError
+from .errors import GroupPlanError as GroupPlanError
+from .errors import InfeasibleProblemError as InfeasibleProblemError
+from .errors import InputError as InputError
+from .errors import ProblemFileError as ProblemFileError
+from .errors import SimulationError as SimulationError
+from .errors import SolverError as SolverError
+
+__version__ = "0.1.0"
