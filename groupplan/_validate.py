@@ -20,8 +20,13 @@ def check_abstraction(abstraction):
     return check_choice(abstraction, ABSTRACTIONS, "abstraction")
 
 
-def as_positions(q, name="q", *, min_robots=None):
-    """Robot positions as a float (N, d) array, d in {2, 3}, finite, N >= d + 1."""
+def as_positions(q, name="q", *, min_robots=None, check_finite=True):
+    """Robot positions as a float (N, d) array, d in {2, 3}, finite, N >= d + 1.
+
+    ``check_finite=False`` leaves the finiteness check to the caller, who must call
+    :func:`check_finite_positions` when a sum over ``q`` (which propagates NaN and inf) is not
+    finite: the hot path then saves a full pass over the array.
+    """
     try:
         arr = np.asarray(q, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -34,12 +39,18 @@ def as_positions(q, name="q", *, min_robots=None):
         raise InputError(
             f"{name} must have shape (N, {d}) with N >= {need} robots; got {arr.shape}"
         )
+    if check_finite:
+        check_finite_positions(arr, name)
+    return arr
+
+
+def check_finite_positions(arr, name="q"):
+    """Raise InputError naming the first non-finite entry of an (N, d) array."""
     if not np.isfinite(arr).all():
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise InputError(
             f"{name} must be finite; got {arr[bad[0], bad[1]]} at robot {bad[0]}, coordinate {bad[1]}"
         )
-    return arr
 
 
 def as_vector(x, size, name):

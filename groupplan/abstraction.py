@@ -46,8 +46,11 @@ def vector_size(d, abstraction):
     return d + (d * (d + 1) // 2 if abstraction == "covariance" else 1)
 
 
+_TRIU = {d: np.triu_indices(d) for d in (1, 2, 3)}
+
+
 def _triu(d):
-    return np.triu_indices(d)
+    return _TRIU[d] if d in _TRIU else np.triu_indices(d)
 
 
 def pack(mu, Sigma, abstraction):
@@ -122,17 +125,41 @@ class GroupState:
 
 
 def _moments(q):
+    """``(mu, Sigma, q - mu)`` by two passes (stable for clouds far from the origin).
+
+    numpy's axis-0 reductions and broadcasts over a trailing axis of length 2 are slow (strided
+    inner loops); for d = 2 the rows are viewed as complex numbers, which makes the sum and the
+    subtraction contiguous and several times faster at large N. Same arithmetic, same result.
+    """
+    n, d = q.shape
+    if d == 2 and q.flags.c_contiguous:
+        z = q.view(np.complex128).reshape(n)
+        m = z.sum() / n  # pairwise summation
+        mu = np.array([m.real, m.imag])
+        dz = z - m
+        x, y = dz.real, dz.imag
+        sxy = float(np.dot(x, y)) / n
+        Sigma = np.array([[float(np.dot(x, x)) / n, sxy], [sxy, float(np.dot(y, y)) / n]])
+        return mu, Sigma, dz.view(np.float64).reshape(n, 2)
     mu = q.mean(axis=0)
-    d = q - mu
-    Sigma = (d.T @ d) / q.shape[0]
-    return mu, 0.5 * (Sigma + Sigma.T), d
+    dev = q - mu
+    Sigma = (dev.T @ dev) / n
+    return mu, 0.5 * (Sigma + Sigma.T), dev
 
 
 def check_nondegenerate(mu, Sigma, abstraction, name="q"):
     """Raise DegenerateConfigurationError if phi is not a submersion at (mu, Sigma)."""
-    sigma = float(np.trace(Sigma))
+    if abstraction == "covariance" and Sigma.shape == (2, 2):
+        s1, s2, s3 = Sigma.ravel()[[0, 1, 3]].tolist()
+        sigma = s1 + s3
+    else:
+        sigma = float(np.trace(Sigma))
     if abstraction == "covariance":
-        lam_min = float(np.linalg.eigvalsh(Sigma)[0])
+        if Sigma.shape == (2, 2):  # closed-form eigenvalue, no LAPACK call
+            det = s1 * s3 - s2 * s2
+            lam_min = det / (0.5 * sigma + np.hypot(0.5 * (s1 - s3), s2)) if det > 0 else 0.0
+        else:
+            lam_min = float(np.linalg.eigvalsh(Sigma)[0])
         ratio = lam_min / sigma if sigma > 0 else 0.0
         if not ratio > DEGENERACY_TOLERANCE:
             raise DegenerateConfigurationError(

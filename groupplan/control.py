@@ -22,7 +22,7 @@ gives the printed one, for the record); the tests check both against the QP.
 
 import numpy as np
 
-from ._validate import as_positions, as_vector, check_abstraction, check_choice
+from ._validate import as_positions, as_vector, check_abstraction, check_choice, check_finite_positions
 from .abstraction import GroupState, _moments, check_nondegenerate, pack, unpack, vector_size
 from .errors import InputError, SolverError
 
@@ -62,8 +62,9 @@ def paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
     (2, 2) ndarray
         ``A`` with ``u_i = mu_dot + A (q_i - mu)``.
     """
-    s1, s2, s3 = Sigma[0, 0], Sigma[0, 1], Sigma[1, 1]
-    ds1, ds2, ds3 = Sigma_dot
+    # Python floats: this is O(1) work, and numpy scalar arithmetic would dominate it
+    s1, s2, s3 = float(Sigma[0, 0]), float(Sigma[0, 1]), float(Sigma[1, 1])
+    ds1, ds2, ds3 = (float(v) for v in Sigma_dot)
     den = 4.0 * (s1 + s3) * (s1 * s3 - s2 * s2)
     b11 = (-s2 * s2 + s1 * s3 + s3 * s3) / den  # (14)
     b12 = -2.0 * s2 * s3 / den  # (15)
@@ -107,10 +108,15 @@ def law_gain(g, g_dot, d, abstraction, *, method="auto"):
         there is one.
     """
     check_abstraction(abstraction)
-    check_choice(method, LAW_METHODS, "method")
-    n = vector_size(d, abstraction)
     mu, S = unpack(g, d, abstraction)
-    g_dot = as_vector(g_dot, n, "g_dot")
+    return _gain(mu, S, g_dot, abstraction, method)
+
+
+def _gain(mu, S, g_dot, abstraction, method):
+    """:func:`law_gain` from an unpacked state (S = Sigma or sigma)."""
+    check_choice(method, LAW_METHODS, "method")
+    d = mu.size
+    g_dot = as_vector(g_dot, vector_size(d, abstraction), "g_dot")
     mu_dot = g_dot[:d]
     if abstraction == "variance":
         if not S > 0:
@@ -124,14 +130,41 @@ def law_gain(g, g_dot, d, abstraction, *, method="auto"):
     return mu, mu_dot, lyapunov_gain(S, Sd)
 
 
+def _pair_block(A):
+    """``kron(I_2, A)`` without np.kron's overhead."""
+    d = A.shape[0]
+    B = np.zeros((2 * d, 2 * d))
+    B[:d, :d] = A
+    B[d:, d:] = A
+    return B
+
+
 def apply_law(q, mu, mu_dot, A, out=None):
     """``u_i = mu_dot + A (q_i - mu)`` for every row of ``q`` at once (A symmetric).
 
     Written as ``q A + (mu_dot - A mu)`` so that it reads ``q`` once and writes ``u`` once.
+    BLAS multiplies an (N, d) by a (d, d) matrix poorly for d = 2 or 3; pairs of rows are
+    multiplied as one (N/2, 2d) block by ``kron(I_2, A)`` instead, and for d = 2 the offset is
+    added through a complex view (a contiguous pass). Same arithmetic, about 4x faster at N = 10^6.
     """
-    u = np.matmul(q, A, out=out)
-    u += mu_dot - mu @ A
-    return u
+    n, d = q.shape
+    c = mu_dot - mu @ A
+    if out is None:
+        out = np.empty_like(q, order="C")
+    if n < 2 or not (q.flags.c_contiguous and out.flags.c_contiguous):
+        np.matmul(q, A, out=out)
+        out += c
+        return out
+    m = n - n % 2
+    np.matmul(q[:m].reshape(m // 2, 2 * d), _pair_block(A), out=out[:m].reshape(m // 2, 2 * d))
+    if m < n:
+        np.matmul(q[m:], A, out=out[m:])
+    if d == 2:
+        flat = out.view(np.complex128).reshape(n)
+        flat += complex(c[0], c[1])
+    else:
+        out += c
+    return out
 
 
 def decoupled_velocity(q, g_dot, abstraction="covariance", *, g=None, method="auto"):
@@ -155,13 +188,18 @@ def decoupled_velocity(q, g_dot, abstraction="covariance", *, g=None, method="au
         ``u`` with ``dphi(q) u = g_dot`` and ``sum |u_i|^2`` minimal.
     """
     check_abstraction(abstraction)
-    q = as_positions(q)
+    q = as_positions(q, check_finite=g is not None)
     d = q.shape[1]
     if g is None:
         mu, Sigma, _ = _moments(q)
+        if not np.isfinite(mu.sum() + Sigma.sum()):
+            check_finite_positions(q)  # sums propagate NaN/inf: only then look for the culprit
         check_nondegenerate(mu, Sigma, abstraction)
-        g = pack(mu, Sigma, abstraction)
-    return apply_law(q, *law_gain(g, g_dot, d, abstraction, method=method))
+        gain = _gain(mu, Sigma if abstraction == "covariance" else float(np.trace(Sigma)), g_dot,
+                     abstraction, method)
+    else:
+        gain = law_gain(g, g_dot, d, abstraction, method=method)
+    return apply_law(q, *gain)
 
 
 def robot_velocity(q_i, g, g_dot, abstraction="covariance", *, method="auto"):
@@ -236,6 +274,14 @@ def robot_energy(gs, g_dot):
 _QP_SOLVERS = ("OSQP", "CLARABEL")
 
 
+def _osqp_polish_option():
+    """OSQP renamed ``polish`` to ``polishing`` in version 1.0."""
+    import osqp
+
+    major = int(str(getattr(osqp, "__version__", "1")).split(".")[0])
+    return {"polishing": True} if major >= 1 else {"polish": True}
+
+
 def qp_velocity(q, g_dot, abstraction="covariance", *, solver="OSQP", tol=1e-10, return_info=False):
     """Minimum-norm velocities from the QP ``min sum |u_i|^2  s.t.  dphi(q) u = g_dot``.
 
@@ -273,7 +319,7 @@ def qp_velocity(q, g_dot, abstraction="covariance", *, solver="OSQP", tol=1e-10,
     u = cp.Variable(n_rob * d)
     prob = cp.Problem(cp.Minimize(cp.sum_squares(u)), [J @ u == g_dot * n_rob])
     if solver == "OSQP":
-        opts = dict(eps_abs=tol, eps_rel=tol, polish=True, max_iter=200_000)
+        opts = dict(eps_abs=tol, eps_rel=tol, max_iter=200_000, **_osqp_polish_option())
     else:
         opts = dict(tol_gap_abs=tol, tol_gap_rel=tol, tol_feas=tol)
     try:

@@ -1,0 +1,102 @@
+"""Benchmarks, run as scripts: ``python -m groupplan.bench law`` (or ``groupplan bench law``).
+
+Every figure is a median over repeats, and every ratio is between two timings taken in the same
+run, side by side, so that a shared or noisy machine affects both alike.
+"""
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["median_time", "bench_law", "main"]
+
+
+def median_time(fn, *, repeats=7, min_time=0.05):
+    """Median wall time of ``fn()`` in seconds over ``repeats`` batches of >= ``min_time`` each."""
+    fn()  # warm up (allocations, imports, caches)
+    inner = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        if time.perf_counter() - t0 >= min_time or inner >= 1 << 20:
+            break
+        inner *= 2
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        samples.append((time.perf_counter() - t0) / inner)
+    return float(np.median(samples))
+
+
+def _cloud(n, d, seed=0):
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(n, d)) @ np.array([[2.0, 0.0], [1.2, 0.6]])[:d, :d] + 3.0
+
+
+def bench_law(sizes_qp=(100, 1_000, 10_000), size_large=1_000_000, *, repeats=7, qp_repeats=3, out=sys.stdout):
+    """Closed-form law vs the OSQP cross-check, and the law at large N against a numpy copy.
+
+    Returns a list of row dicts (also printed as a table).
+    """
+    from .abstraction import group_state
+    from .control import apply_law, decoupled_velocity, law_gain, qp_velocity
+
+    rows = []
+    g_dot = np.array([0.5, -0.3, 0.2, 0.1, -0.4])
+    print(f"{'N':>9} {'closed form [s]':>16} {'OSQP QP [s]':>13} {'QP/closed':>10}", file=out)
+    for n in sizes_qp:
+        q = _cloud(n, 2)
+        t_cf = median_time(lambda: decoupled_velocity(q, g_dot), repeats=repeats)
+        t_qp = median_time(lambda: qp_velocity(q, g_dot), repeats=qp_repeats, min_time=0.0)
+        rows.append({"N": n, "closed_form_s": t_cf, "qp_s": t_qp, "ratio": t_qp / t_cf})
+        print(f"{n:>9} {t_cf:>16.3e} {t_qp:>13.3e} {t_qp / t_cf:>10.0f}", file=out)
+
+    q = _cloud(size_large, 2)
+    buf = np.empty_like(q)
+    g = group_state(q).vector
+    gain = law_gain(g, g_dot, 2, "covariance")
+    t_copy = median_time(lambda: np.copyto(buf, q), repeats=repeats)
+    t_step = median_time(lambda: apply_law(q, *gain, out=buf), repeats=repeats)
+    t_node = median_time(lambda: group_state(q), repeats=repeats)
+    t_full = median_time(lambda: decoupled_velocity(q, g_dot), repeats=repeats)
+    print(f"\nN = {size_large}: medians of {repeats} batches", file=out)
+    print(f"  numpy copy of the (N, 2) positions          {t_copy:.3e} s   1.00x", file=out)
+    print(f"  robots' law step, given the broadcast       {t_step:.3e} s   {t_step / t_copy:.2f}x copy", file=out)
+    print(f"  group node: g = phi(q)                      {t_node:.3e} s   {t_node / t_copy:.2f}x copy", file=out)
+    print(f"  decoupled_velocity(q, g_dot) (node + law)   {t_full:.3e} s   {t_full / t_copy:.2f}x copy", file=out)
+    rows.append({"N": size_large, "copy_s": t_copy, "step_s": t_step, "node_s": t_node, "full_s": t_full,
+                 "step_over_copy": t_step / t_copy})
+    qp_row = rows[len(sizes_qp) - 1]
+    print(f"\ntargets: closed form >= 1000x faster than OSQP at N = {qp_row['N']}: {qp_row['ratio']:.0f}x "
+          f"({'met' if qp_row['ratio'] >= 1000 else 'NOT met'}); law step within 4x of the copy at "
+          f"N = {size_large}: {t_step / t_copy:.2f}x ({'met' if t_step / t_copy <= 4 else 'NOT met'})", file=out)
+    return rows
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m groupplan.bench", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="which", required=True)
+    law = sub.add_parser("law", help="closed-form law vs the QP, and against a numpy copy at large N")
+    law.add_argument("--repeats", type=int, default=7)
+    law.add_argument("--large", type=int, default=1_000_000, help="N for the large-N row (default 10^6)")
+    for extra in _EXTRA_BENCHES:
+        extra(sub)
+    args = parser.parse_args(argv)
+    if args.which == "law":
+        bench_law(size_large=args.large, repeats=args.repeats)
+    else:
+        args.run(args)
+    return 0
+
+
+#: Later benchmarks (planning, simulation) register a sub-parser here.
+_EXTRA_BENCHES = []
+
+
+if __name__ == "__main__":
+    sys.exit(main())

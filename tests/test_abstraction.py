@@ -1,0 +1,138 @@
+"""Group state, dphi, containment bounds and input errors (paper sec. 3.1, 4; DESIGN.md sec. 1, 5)."""
+
+import numpy as np
+import pytest
+
+import groupplan as gp
+from conftest import random_configuration
+
+
+def test_paper_initial_group_state(paper_q0):
+    """Sec. 4.1: mu(0) = (5.1, 5.7), sigma(0) = 7.3 (printed to 2 digits; exact here)."""
+    gs = gp.group_state(paper_q0, "variance")
+    assert np.allclose(gs.mu, [5.1, 5.7], atol=1e-12)
+    assert gs.sigma == pytest.approx(7.3, abs=1e-12)
+    assert gs.n_robots == 10
+    assert np.allclose(gs.vector, [5.1, 5.7, 7.3])
+    cov = gp.group_state(paper_q0, "covariance")
+    assert np.allclose(cov.Sigma, np.cov(paper_q0.T, bias=True), atol=1e-12)
+    assert np.allclose(cov.vector, [5.1, 5.7, cov.Sigma[0, 0], cov.Sigma[0, 1], cov.Sigma[1, 1]])
+
+
+def test_paper_invariant_bounds(paper_q0):
+    """DESIGN.md sec. 5: rho* = 4.65 (ellipse) and max |d_i|^2 / sigma = 2.10 for the paper's robots."""
+    assert gp.containment_rho(paper_q0, "covariance", "invariant") == pytest.approx(4.65, abs=0.005)
+    assert gp.containment_rho(paper_q0, "variance", "invariant") == pytest.approx(2.10, abs=0.005)
+    assert gp.containment_rho(paper_q0, "variance", "paper") == 10
+    assert gp.containment_rho(paper_q0, "variance", "worst_case") == 9
+
+
+def test_samuelson_bound_is_tight():
+    """One outlier and N-1 coincident robots reach |d|^2 = (N-1) sigma (DESIGN.md sec. 5)."""
+    n = 7
+    q = np.zeros((n, 2))
+    q[0] = [3.0, 0.0]
+    q[1:, 1] = np.linspace(-1e-3, 1e-3, n - 1)  # tiny spread: non-degenerate
+    rho = gp.containment_rho(q, "variance", "invariant")
+    assert rho == pytest.approx(n - 1, rel=1e-6)
+    assert rho <= n - 1
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_bounds_hold_for_random_clouds(d):
+    """invariant <= worst_case <= paper, and every robot is inside each set."""
+    rng = np.random.default_rng(2)
+    for n in (d + 1, 10, 500):
+        q = random_configuration(rng, n, d, correlation=0.9)
+        for ab in ("covariance", "variance"):
+            rhos = [gp.containment_rho(q, ab, m) for m in ("invariant", "worst_case", "paper")]
+            assert rhos[0] <= rhos[1] + 1e-9 <= rhos[2] + 1e-9
+            for rho in rhos:
+                assert gp.containment_margin(q, rho, ab) >= -1e-12
+
+
+def test_jacobian_matches_finite_differences():
+    """eq. (12) against central differences of phi (step 1e-6, error O(h^2) ~ 1e-12)."""
+    rng = np.random.default_rng(4)
+    for d, ab in [(2, "covariance"), (3, "covariance"), (2, "variance"), (3, "variance")]:
+        q = random_configuration(rng, 6, d)
+        J = gp.jacobian(q, ab)
+        h = 1e-6
+        fd = np.empty_like(J)
+        for c in range(q.size):
+            e = np.zeros(q.size)
+            e[c] = h
+            fd[:, c] = (gp.group_state(q + e.reshape(q.shape), ab).vector
+                        - gp.group_state(q - e.reshape(q.shape), ab).vector) / (2 * h)
+        assert np.allclose(J, fd, atol=1e-8)
+
+
+def test_det_dphi_dphiT_formula():
+    """Proof of Proposition 1: det(dphi dphi^T) = (16/N^5)(s1 + s3)(s1 s3 - s2^2)."""
+    rng = np.random.default_rng(8)
+    for n in (3, 9, 40):
+        q = random_configuration(rng, n, 2)
+        J = gp.jacobian(q)
+        s1, s2, s3 = gp.group_state(q).vector[2:]
+        assert np.linalg.det(J @ J.T) == pytest.approx(16 / n**5 * (s1 + s3) * (s1 * s3 - s2**2), rel=1e-10)
+
+
+def test_pack_unpack_round_trip():
+    rng = np.random.default_rng(1)
+    q = random_configuration(rng, 20, 3)
+    gs = gp.group_state(q)
+    mu, Sigma = gp.unpack(gs.vector, 3, "covariance")
+    assert np.array_equal(mu, gs.mu) and np.allclose(Sigma, gs.Sigma, rtol=0, atol=0)
+    assert gp.vector_size(3, "covariance") == 9 and gp.vector_size(2, "variance") == 3
+
+
+BAD_POSITIONS = [
+    pytest.param(np.zeros((2, 2)), gp.InputError, "N >= 3", id="too-few-2d"),
+    pytest.param(np.eye(3), gp.InputError, "N >= 4", id="too-few-3d"),
+    pytest.param(np.zeros(6), gp.InputError, "shape (N, 2) or (N, 3)", id="1-d"),
+    pytest.param(np.zeros((5, 4)), gp.InputError, "got (5, 4)", id="d=4"),
+    pytest.param([[0, 0], [1, np.nan], [2, 1]], gp.InputError, "finite", id="nan"),
+    pytest.param([[0, 0], [1, np.inf], [2, 1]], gp.InputError, "finite", id="inf"),
+    pytest.param([["a", "b"]] * 3, gp.InputError, "numeric", id="strings"),
+    pytest.param([[0, 0], [1, 1], [2, 2], [3, 3]], gp.DegenerateConfigurationError,
+                 "lambda_min(Sigma)/trace(Sigma)", id="collinear"),
+    pytest.param(np.ones((4, 2)), gp.DegenerateConfigurationError, "coincident", id="coincident"),
+]
+
+
+@pytest.mark.parametrize("q, error, text", BAD_POSITIONS)
+def test_bad_positions_raise(q, error, text):
+    with pytest.raises(error) as info:
+        gp.group_state(q, "covariance")
+    assert text in str(info.value)
+    assert isinstance(info.value, ValueError)
+    assert "q" in str(info.value)
+
+
+def test_variance_abstraction_accepts_collinear_rejects_coincident():
+    """The variance map is a submersion unless all robots coincide: collinear is fine."""
+    line = [[0, 0], [1, 1], [2, 2], [3, 3]]
+    assert gp.group_state(line, "variance").sigma == pytest.approx(2.5)
+    with pytest.raises(gp.DegenerateConfigurationError, match=r"sigma/\(sigma \+ \|mu\|\^2\)"):
+        gp.group_state(np.ones((4, 2)), "variance")
+
+
+def test_bad_arguments_raise(paper_q0):
+    with pytest.raises(gp.InputError, match="abstraction must be one of 'covariance', 'variance'; got 'varience'"):
+        gp.group_state(paper_q0, "varience")
+    with pytest.raises(gp.InputError, match=r"g_dot must have shape \(5,\); got \(3,\)"):
+        gp.decoupled_velocity(paper_q0, [1, 2, 3], "covariance")
+    with pytest.raises(gp.InputError, match="g_dot must be finite"):
+        gp.decoupled_velocity(paper_q0, [1, 2, np.nan], "variance")
+    with pytest.raises(gp.InputError, match="method must be one of"):
+        gp.decoupled_velocity(paper_q0, np.zeros(5), method="fast")
+    with pytest.raises(gp.InputError, match="d = 2 only; got d = 3"):
+        gp.decoupled_velocity(np.random.default_rng(0).normal(size=(5, 3)), np.zeros(9), method="closed_form")
+    with pytest.raises(gp.InputError, match="mode must be one of"):
+        gp.containment_rho(paper_q0, "variance", "tight")
+    with pytest.raises(gp.InputError, match="gs must be a GroupState"):
+        gp.robot_energy(paper_q0, np.zeros(5))
+    with pytest.raises(gp.InputError, match="sigma in g must be positive"):
+        gp.robot_velocity([0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0], "variance")
+    with pytest.raises(gp.InputError, match="solver must be one of"):
+        gp.qp_velocity(paper_q0, np.zeros(5), solver="GUROBI")
