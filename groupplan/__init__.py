@@ -14,6 +14,11 @@ from .abstraction import jacobian as jacobian
 from .abstraction import pack as pack
 from .abstraction import unpack as unpack
 from .abstraction import vector_size as vector_size
+from .behaviors import FunctionReference as FunctionReference
+from .behaviors import Gains as Gains
+from .behaviors import PiecewiseConstantField as PiecewiseConstantField
+from .behaviors import Stabilize as Stabilize
+from .behaviors import Track as Track
 from .control import decoupled_velocity as decoupled_velocity
 from .control import energy_rate as energy_rate
 from .control import group_velocity as group_velocity
@@ -23,6 +28,9 @@ from .control import paper_gain_2d as paper_gain_2d
 from .control import qp_velocity as qp_velocity
 from .control import robot_energy as robot_energy
 from .control import robot_velocity as robot_velocity
+from .simulate import Faults as Faults
+from .simulate import SimulationResult as SimulationResult
+from .simulate import simulate as simulate
 from .errors import DegenerateConfigurationError as DegenerateConfigurationError
 from .errors import GroupPlanError as GroupPlanError
 from .errors import InfeasibleProblemError as InfeasibleProblemError

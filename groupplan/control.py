@@ -147,8 +147,16 @@ def apply_law(q, mu, mu_dot, A, out=None):
     multiplied as one (N/2, 2d) block by ``kron(I_2, A)`` instead, and for d = 2 the offset is
     added through a complex view (a contiguous pass). Same arithmetic, about 4x faster at N = 10^6.
     """
+    return affine_rows(q, A, mu_dot - mu @ A, out)
+
+
+def affine_rows(q, M, c, out=None):
+    """``q M + c`` for an (N, d) array q, a (d, d) matrix M and a (d,) offset c, fast.
+
+    See :func:`apply_law` for why rows are paired. ``out`` may be given (not overlapping q).
+    """
+    A = M
     n, d = q.shape
-    c = mu_dot - mu @ A
     if out is None:
         out = np.empty_like(q, order="C")
     if n < 2 or not (q.flags.c_contiguous and out.flags.c_contiguous):
