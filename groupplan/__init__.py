@@ -28,6 +28,7 @@ from .control import paper_gain_2d as paper_gain_2d
 from .control import qp_velocity as qp_velocity
 from .control import robot_energy as robot_energy
 from .control import robot_velocity as robot_velocity
+from . import plot as plot
 from .simulate import Faults as Faults
 from .simulate import SimulationResult as SimulationResult
 from .simulate import simulate as simulate

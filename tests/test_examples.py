@@ -1,0 +1,56 @@
+"""The example scripts, run as a user would (headless), with their key numbers asserted."""
+
+import importlib.util
+import pathlib
+
+import numpy as np
+import pytest
+
+EXAMPLES = pathlib.Path(__file__).resolve().parent.parent / "examples"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_paper_tunnel(tmp_path):
+    """Sec. 4.1: mu(0) = (5.1, 5.7), sigma(0) = 7.3; (10, 0, 0.4) at 1 s, (15, 0, 0.4) at 2 s;
+    the paper's radius is 2 at 1 s (sqrt(10 * 0.4)), the tight one sqrt(2.10 * 0.4) = 0.92."""
+    n = load("paper_tunnel").run(tmp_path)
+    assert np.allclose(n["mu0"], [5.1, 5.7]) and n["sigma0"] == pytest.approx(7.3)
+    assert np.allclose(n["g_at_1s"], [10, 0, 0.4], atol=1e-6)
+    assert np.allclose(n["g_at_2s"], [15, 0, 0.4], atol=1e-6)
+    assert n["paper_radius_at_1s"] == pytest.approx(2.0, abs=1e-6)
+    assert n["tight_radius_at_1s"] == pytest.approx(np.sqrt(2.0959 * 0.4), abs=1e-4)
+    assert n["min_margin_paper_circle"] > 0 and n["min_circle_clearance"] > 0
+    assert n["min_wall_clearance"] > 0  # no recorded robot touches the tunnel walls
+    assert (tmp_path / "paper_tunnel.png").stat().st_size > 10_000
+
+
+def test_stabilize(tmp_path):
+    rows = load("stabilize").run(tmp_path, runs=3)
+    for r in rows:
+        assert r["final_error"] <= 1e-4
+        assert r["max_V_increase"] <= 1e-12 * r["V0"]
+        assert r["worst_distance"] <= r["prop2_bound"]
+    assert (tmp_path / "stabilize.png").exists()
+
+
+def test_track_ellipse(tmp_path):
+    n = load("track_ellipse").run(tmp_path)
+    assert n["error_0"] > 0.5  # it really starts displaced
+    assert n["error_1s"] <= 0.1 * n["error_0"]  # exp(-3) = 0.05
+    assert n["error_end"] <= 5e-3
+    assert n["consistency"] <= 1e-6  # the reference's rate is its derivative
+    assert (tmp_path / "track_ellipse.png").exists() and (tmp_path / "track_ellipse_g.png").exists()
+
+
+def test_faults():
+    rows = load("faults").run()
+    assert rows["stuck 20%"]["error"] <= 1e-4
+    assert rows["nominal tracking"]["error"] <= 1e-10
+    assert 1e-3 < rows["noise 0.02 + delay 3"]["error"] <= 0.05
+    assert rows["dropout 25% at 3 s"]["jump"] > 0.05 and rows["dropout 25% at 3 s"]["error"] <= 1e-4
