@@ -29,6 +29,17 @@ from .control import qp_velocity as qp_velocity
 from .control import robot_energy as robot_energy
 from .control import robot_velocity as robot_velocity
 from . import plot as plot
+from .geodesic import Geodesic as Geodesic
+from .geodesic import geodesic_energy as geodesic_energy
+from .geodesic import wasserstein2_squared as wasserstein2_squared
+from .planner import Plan as Plan
+from .planner import plan as plan
+from .problem import Problem as Problem
+from .problem import load_problem as load_problem
+from .problem import problem_from_dict as problem_from_dict
+from .problem import problem_schema as problem_schema
+from .tracking import TrackResult as TrackResult
+from .tracking import track as track
 from .simulate import Faults as Faults
 from .simulate import SimulationResult as SimulationResult
 from .simulate import simulate as simulate

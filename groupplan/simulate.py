@@ -39,9 +39,10 @@ from .abstraction import (
 from .control import LAW_METHODS, _gain, affine_rows, group_velocity
 from .errors import DegenerateConfigurationError, InputError, SimulationError
 
-__all__ = ["Faults", "SimulationResult", "simulate", "INTEGRATORS"]
+__all__ = ["Faults", "SimulationResult", "simulate", "INTEGRATORS", "HOLDS"]
 
 INTEGRATORS = ("rk4", "euler")
+HOLDS = ("group", "velocity")
 
 #: Robots whose trajectories are recorded when ``record`` is not given: all up to this N.
 DEFAULT_RECORDED = 1000
@@ -114,6 +115,8 @@ class SimulationResult:
         Robots still present at the end.
     rho, bound, abstraction, n_robots, control_period, dt, integrator
         The settings the run used.
+    monitor : (S + 1,) ndarray
+        Values of the ``monitor`` callable at the integration instants (NaN without one).
     """
 
     t: np.ndarray
@@ -137,6 +140,8 @@ class SimulationResult:
     dt: float
     integrator: str
     faults: Faults = field(default_factory=Faults)
+    monitor: np.ndarray | None = None
+    hold: str = "group"
 
     @property
     def energy_total(self):
@@ -224,7 +229,7 @@ def _spread(q, mu, Sigma, abstraction):
 
 
 def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator="rk4", faults=None,
-             bound="invariant", record=None, method="auto", progress=None):
+             bound="invariant", record=None, method="auto", progress=None, monitor=None, hold="group"):
     """Run N robots in closed loop under a group behaviour.
 
     Parameters
@@ -253,6 +258,16 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
         How the robots compute the gain A (:func:`groupplan.law_gain`).
     progress : callable ``(fraction) -> None``, optional, keyword-only
         Called after every control period.
+    hold : {"group", "velocity"}, keyword-only
+        What the robots do between broadcasts. ``"group"``: apply the law to their own position
+        with the broadcast g extrapolated along the broadcast g_dot (exact for piecewise-constant
+        fields on G, as in the paper's example). ``"velocity"``: every robot holds the velocity it
+        computed at the broadcast, moving on a straight line (exact for planned trajectories, whose
+        robots move at constant velocity between knots, when the knots are control instants).
+    monitor : callable ``(t, q_present) -> float``, optional, keyword-only
+        Called at every integration instant with the positions of the robots present (one
+        array); its values are recorded in ``result.monitor`` (for example the worst clearance
+        of any robot from the free space's boundary).
 
     Returns
     -------
@@ -276,6 +291,7 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
     check_choice(integrator, INTEGRATORS, "integrator")
     check_choice(bound, BOUND_MODES, "bound")
     check_choice(method, LAW_METHODS, "method")
+    check_choice(hold, HOLDS, "hold")
     Tc = as_positive(control_period, "control_period")
     h = Tc if dt is None else as_positive(dt, "dt")
     n_sub = int(round(Tc / h))
@@ -323,6 +339,7 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
     rec_E = np.zeros(n_per + 1)
     step_t = np.arange(n_per * n_sub + 1) * h
     margin = np.empty(n_per * n_sub + 1)
+    monitored = np.full(n_per * n_sub + 1, np.nan)
     speed_max = np.zeros(n_rob)
     positions = np.empty((n_per + 1, ids.size, d))
     history = []
@@ -373,7 +390,24 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
         del history[: max(0, len(history) - 1 - faults.delay)]
         rec_gb[k], rec_cmd[k] = g_b, cmd_b
 
+        if hold == "velocity":
+            mu_b0, S_b0 = unpack(g_b, d, abstraction)
+            if abstraction == "variance" and not S_b0 > 0 or abstraction == "covariance" and not np.linalg.eigvalsh(S_b0)[0] > 0:
+                raise SimulationError(f"t = {t:.6g}: the broadcast group state is outside G (Sigma not positive "
+                                      f"definite); reduce faults.broadcast_noise")
+            _, mu_dot_b, A_b = _gain(mu_b0, S_b0, cmd_b, abstraction, method)
+
         def gain_at(tau, t_b=t_b, g_b=g_b, cmd_b=cmd_b):
+            if hold == "velocity":
+                # every robot holds u_i(t_b): the group is at mu_b + s mu_dot, (I + s A) Sigma_b (I + s A),
+                # and the law there is A (I + s A)^{-1}
+                B = np.eye(d) + (tau - t_b) * A_b
+                if np.linalg.det(B) <= 0:
+                    raise SimulationError(f"t = {tau:.6g}: robots holding their velocities would cross (the commanded "
+                                          f"contraction is too fast for the control period); shorten the control period")
+                A = A_b @ np.linalg.inv(B)
+                A = 0.5 * (A + A.T)
+                return A, mu_dot_b - (mu_b0 + (tau - t_b) * mu_dot_b) @ A
             mu_p, S_p = unpack(g_b + (tau - t_b) * cmd_b, d, abstraction)
             if abstraction == "variance":
                 ok = S_p > 0
@@ -381,8 +415,9 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
                 ok = np.linalg.eigvalsh(S_p)[0] > 0
             if not ok:
                 raise SimulationError(
-                    f"t = {tau:.6g}: the broadcast group state is outside G (Sigma not positive definite); "
-                    f"reduce faults.broadcast_noise or the control period")
+                    f"t = {tau:.6g}: the broadcast group state, extrapolated along the broadcast velocity, left G "
+                    f"(Sigma not positive definite); reduce faults.broadcast_noise or the control period, or use "
+                    f"hold='velocity'")
             mu_b, mu_dot, A = _gain(mu_p, S_p, cmd_b, abstraction, method)
             return A, mu_dot - mu_b @ A
 
@@ -392,6 +427,8 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
             if j:
                 qa, mu, Sigma = node_state(tau, "during the control period")
             margin[s] = measure_margin(tau, qa, mu, Sigma)
+            if monitor is not None:
+                monitored[s] = monitor(tau, qa)
             M, b, stages = _rk4_affine(gain_at, tau, h, integrator)
             if moving_is_present:  # reuse the node's moments: the same robots
                 qm, mm, scatter = qa, mu, qa.shape[0] * Sigma
@@ -426,9 +463,11 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
     rec_g[n_per] = pack(mu, Sigma, abstraction)
     positions[n_per] = q[ids]
     margin[-1] = measure_margin(t_end, qa, mu, Sigma)
+    if monitor is not None:
+        monitored[-1] = monitor(t_end, qa)
     return SimulationResult(
         t=rec_t, g=rec_g, g_broadcast=rec_gb, g_dot_cmd=rec_cmd, g_dot_realised=rec_real, energy=rec_E,
         step_t=step_t, margin=margin, speed_max=speed_max, positions=positions, robot_ids=ids, q_final=q,
         present=present.copy(), rho=rho, bound=bound, abstraction=abstraction, n_robots=n_rob,
-        control_period=Tc, dt=h, integrator=integrator, faults=faults,
+        control_period=Tc, dt=h, integrator=integrator, faults=faults, monitor=monitored, hold=hold,
     )

@@ -1,0 +1,102 @@
+"""Free-space optimum in closed form: the Bures-Wasserstein geodesic (DESIGN.md sec. 4).
+
+With no constraints, the minimum-energy motion from (mu0, Sigma0) to (mu1, Sigma1) in time T is
+McCann's interpolation between the Gaussians: every robot moves on a straight line at constant
+speed, ``d_i(t) = M(t) d_i(0)`` with ``M(t) = (1 - t/T) I + (t/T) T_map`` and
+
+    T_map = S0^{-1/2} (S0^{1/2} S1 S0^{1/2})^{1/2} S0^{-1/2},
+    W2^2  = |mu1 - mu0|^2 + trace(S0 + S1 - 2 (S0^{1/2} S1 S0^{1/2})^{1/2}),
+    energy = N W2^2 / T.
+
+For the variance abstraction the same holds with ``sqrt(sigma)`` moving linearly: the robots
+scale about the moving mean.
+"""
+
+import numpy as np
+
+from ._validate import as_positive, check_abstraction
+from .abstraction import pack, unpack, vector_size
+from .behaviors import check_group_vector
+
+__all__ = ["spd_sqrt", "transport_map", "wasserstein2_squared", "geodesic_energy", "Geodesic"]
+
+
+def spd_sqrt(S):
+    """Symmetric square root of a symmetric positive (semi)definite matrix."""
+    lam, V = np.linalg.eigh(S)
+    return (V * np.sqrt(np.clip(lam, 0.0, None))) @ V.T
+
+
+def transport_map(S0, S1):
+    """The SPD matrix T with ``T S0 T = S1`` (the optimal linear transport map)."""
+    R = spd_sqrt(S0)
+    Ri = np.linalg.inv(R)
+    T = Ri @ spd_sqrt(R @ S1 @ R) @ Ri
+    return 0.5 * (T + T.T)
+
+
+def wasserstein2_squared(g0, g1, d, abstraction):
+    """Squared 2-Wasserstein distance between the group states' Gaussians (W2^2 of DESIGN.md sec. 4).
+
+    For the variance abstraction, ``|mu1 - mu0|^2 + (sqrt(sigma1) - sqrt(sigma0))^2``: the
+    distance when the shape is kept (eq. 34).
+    """
+    check_abstraction(abstraction)
+    mu0, S0 = unpack(check_group_vector(g0, d, abstraction, "g0"), d, abstraction)
+    mu1, S1 = unpack(check_group_vector(g1, d, abstraction, "g1"), d, abstraction)
+    dm = float(np.sum((mu1 - mu0) ** 2))
+    if abstraction == "variance":
+        return dm + (np.sqrt(S1) - np.sqrt(S0)) ** 2
+    R = spd_sqrt(S0)
+    return dm + float(np.trace(S0 + S1 - 2.0 * spd_sqrt(R @ S1 @ R)))
+
+
+def geodesic_energy(g0, g1, T, n_robots, d, abstraction):
+    """Minimum total robot energy ``N W2^2 / T`` of any motion from g0 to g1 in time T."""
+    return n_robots * wasserstein2_squared(g0, g1, d, abstraction) / as_positive(T, "T")
+
+
+class Geodesic:
+    """The closed-form minimum-energy trajectory on G, usable as a reference.
+
+    ``geo(t) -> g_d(t)``, ``geo.rate(t) -> g_dot_d(t)``, ``geo.affine(t) -> (mu(t), M(t))`` with
+    every robot at ``mu(t) + M(t) d_i(0)``.
+    """
+
+    def __init__(self, g0, g1, T, *, d, abstraction):
+        check_abstraction(abstraction)
+        self.dim, self.abstraction = d, abstraction
+        self.g0 = check_group_vector(g0, d, abstraction, "g0")
+        self.g1 = check_group_vector(g1, d, abstraction, "g1")
+        self.T = as_positive(T, "T")
+        self.mu0, self.S0 = unpack(self.g0, d, abstraction)
+        self.mu1, S1 = unpack(self.g1, d, abstraction)
+        if abstraction == "variance":
+            self.T_map = np.sqrt(S1 / self.S0) * np.eye(d)
+        else:
+            self.T_map = transport_map(self.S0, S1)
+        self.n = vector_size(d, abstraction)
+
+    def affine(self, t):
+        s = np.clip(t / self.T, 0.0, 1.0)
+        return (1 - s) * self.mu0 + s * self.mu1, (1 - s) * np.eye(self.dim) + s * self.T_map
+
+    def __call__(self, t):
+        mu, M = self.affine(t)
+        if self.abstraction == "variance":
+            return np.r_[mu, M[0, 0] ** 2 * self.S0]
+        return pack(mu, M @ self.S0 @ M, "covariance")
+
+    def rate(self, t):
+        if t < 0 or t >= self.T:
+            return np.zeros(self.n)
+        _, M = self.affine(t)
+        dmu = (self.mu1 - self.mu0) / self.T
+        dM = (self.T_map - np.eye(self.dim)) / self.T
+        if self.abstraction == "variance":
+            return np.r_[dmu, 2 * M[0, 0] * dM[0, 0] * self.S0]
+        dS = dM @ self.S0 @ M + M @ self.S0 @ dM
+        return pack(dmu, dS, "covariance")
+
+    def energy(self, n_robots):
+        return geodesic_energy(self.g0, self.g1, self.T, n_robots, self.dim, self.abstraction)
