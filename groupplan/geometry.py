@@ -59,8 +59,16 @@ class ConvexPolygon:
         return np.min(self.b[None, :] - np.asarray(points) @ self.A.T, axis=1)
 
     def outside_distance(self, points):
-        """A lower bound on the distance from points outside (``max_k a_k^T x - b_k``); <= 0 inside."""
-        return np.max(np.asarray(points) @ self.A.T - self.b[None, :], axis=1)
+        """Euclidean distance from points outside the polygon; minus the depth for points inside."""
+        x = np.asarray(points, dtype=float)
+        depth = self.signed_clearance(x)
+        a = self.vertices
+        e = np.roll(a, -1, axis=0) - a
+        dist = np.full(x.shape[0], np.inf)
+        for k in range(len(a)):  # a handful of edges; the robots are vectorised
+            s = np.clip(((x - a[k]) @ e[k]) / (e[k] @ e[k]), 0.0, 1.0)
+            dist = np.minimum(dist, np.linalg.norm(x - a[k] - s[:, None] * e[k], axis=1))
+        return np.where(depth > 0, -depth, dist)
 
     def width(self):
         """Smallest width of the polygon (rotating calipers: an edge is flush in the narrowest direction)."""
@@ -119,8 +127,8 @@ class Workspace:
 
     def clearance(self, q, robot_radius=0.0):
         """Per-robot clearance (N,): > 0 when the robot's disc is inside a cell and clear of every
-        obstacle. Conservative: distances to a polygon are bounded below by its half-planes, and a
-        robot counts as inside only if it is inside one cell as a whole."""
+        obstacle (exact distances to discs and polygons). Conservative in one way: a robot counts
+        as inside the corridor only if its disc is inside one cell as a whole."""
         q = np.asarray(q, dtype=float)
         inside = np.max(np.column_stack([c.signed_clearance(q) for c in self.free_cells]), axis=1)
         inside = np.minimum(inside, self.bounds.signed_clearance(q))

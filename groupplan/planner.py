@@ -129,7 +129,9 @@ class Plan:
 
     def _locate(self, t):
         t = float(np.clip(t, 0.0, self.T))
-        j = int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.times) - 2))
+        # a t within rounding of a knot belongs to the interval that starts there
+        tol = 1e-9 * float(np.min(np.diff(self.times)))
+        j = int(np.clip(np.searchsorted(self.times, t + tol, side="right") - 1, 0, len(self.times) - 2))
         h = self.times[j + 1] - self.times[j]
         return j, (t - self.times[j]) / h, h
 
@@ -271,6 +273,45 @@ def _allocate_cells(problem, K, mu0, goal):
     return np.repeat(np.arange(len(cells)), share), pts
 
 
+def _grid_path(workspace, start, goal, clearance, resolution=160):
+    """Shortest 8-connected grid path from start to goal through points with at least
+    ``clearance`` of free space (Dijkstra); None when there is none. A warm start only."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    lo, hi = workspace.bounds.vertices.min(axis=0), workspace.bounds.vertices.max(axis=0)
+    step = float(np.max(hi - lo)) / resolution
+    nx, ny = int(np.ceil((hi[0] - lo[0]) / step)) + 1, int(np.ceil((hi[1] - lo[1]) / step)) + 1
+    X, Y = np.meshgrid(lo[0] + step * np.arange(nx), lo[1] + step * np.arange(ny), indexing="ij")
+    pts = np.column_stack([X.ravel(), Y.ravel()])
+    free = workspace.clearance(pts, clearance) >= 0
+    idx = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, wts = [], [], []
+    for dx, dy in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = idx[max(0, -dx):nx - max(0, dx), max(0, -dy):ny - max(0, dy)].ravel()
+        b = idx[max(0, dx):nx - max(0, -dx) or None, max(0, dy):ny - max(0, -dy) or None].ravel()
+        ok = free[a] & free[b]
+        rows.append(a[ok]), cols.append(b[ok]), wts.append(np.full(ok.sum(), step * np.hypot(dx, dy)))
+    graph = coo_matrix((np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(nx * ny,) * 2)
+    s = int(np.argmin(np.sum((pts - start) ** 2, axis=1) + np.where(free, 0, np.inf)))
+    g = int(np.argmin(np.sum((pts - goal) ** 2, axis=1) + np.where(free, 0, np.inf)))
+    dist, pred = dijkstra(graph, directed=False, indices=s, return_predecessors=True)
+    if not np.isfinite(dist[g]):
+        return None
+    path = [g]
+    while path[-1] != s:
+        path.append(pred[path[-1]])
+    return np.vstack([start, pts[path[::-1]], goal])
+
+
+def _resample(polyline, count):
+    """``count`` points evenly spaced by arc length along a polyline."""
+    seg = np.linalg.norm(np.diff(polyline, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(seg)])
+    u = np.linspace(0.0, arc[-1], count)
+    return np.column_stack([np.interp(u, arc, polyline[:, 0]), np.interp(u, arc, polyline[:, 1])])
+
+
 def _warm_mean(pts, cell_of, K):
     """Mean at the knots along the polyline through the cell transitions, evenly in each cell."""
     mu = np.empty((K + 1, 2))
@@ -372,221 +413,249 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
     cell_of, path_pts = _allocate_cells(problem, K, setup.mu0, goal)
     cells = problem.workspace.free_cells
 
-    opti = ca.Opti()
-    MU = opti.variable(2, K + 1)
-    if cov:
-        P = opti.variable(4, K + 1)  # Phi row-major
-        Phis = [ca.reshape(P[:, k], 2, 2).T for k in range(K + 1)]
-        opti.subject_to(P[:, 0] == np.array([1.0, 0.0, 0.0, 1.0]))
-    else:
-        P = opti.variable(1, K + 1)
-        Phis = [P[0, k] * ca.DM.eye(2) for k in range(K + 1)]
-        opti.subject_to(P[0, 0] == 1.0)
-    opti.subject_to(MU[:, 0] == setup.mu0)
-    if problem.T is None:
-        Tvar = opti.variable()
-        opti.subject_to(opti.bounded(problem.T_bounds[0], Tvar, problem.T_bounds[1]))
-        h = Tvar / K
-    else:
-        Tvar = problem.T
-        h = problem.T / K
+    loud = problem.solver["verbose"] if verbose is None else verbose
 
-    def Sigma(k):
-        return Phis[k] @ S0 @ Phis[k].T
-
-    def support(k, a):
-        """Support function of the enclosing set at knot k in the unit direction a (length)."""
+    def solve_once(sep_target, t_build):
+        nlp = _NLP()
+        # knot 0 is the robots' own configuration: constants, not variables
+        MU = ca.horzcat(ca.DM(setup.mu0), nlp.var(2, K))
         if cov:
-            w = F0.T @ (Phis[k].T @ a)
-            return sqrt_rho * ca.sqrt(ca.sumsqr(w) + 1e-16)
-        return sqrt_rho * np.sqrt(np.trace(S0)) * P[0, k] * float(np.linalg.norm(a))
-
-    groups = {}  # name -> list of (expr >= 0, where)
-
-    def require(name, expr, where):
-        groups.setdefault(name, []).append((expr, where))
-        opti.subject_to(expr >= 0)
-
-    # containment in the assigned cell at both knots of every interval (convex: holds in between)
-    for j in range(K):
-        cell = cells[cell_of[j]]
-        for k in (j, j + 1):
-            for a, b in zip(cell.A, cell.b):
-                require("corridor", b - _dot(a, MU[:, k]) - support(k, a) - r_rob, (cell.name, k))
-    if problem.workspace.cells:
-        for k in range(K + 1):
-            bnd = problem.workspace.bounds
-            for a, b in zip(bnd.A, bnd.b):
-                require("bounds", b - _dot(a, MU[:, k]) - support(k, a) - r_rob, (bnd.name, k))
-
-    # obstacles: a separating direction per interval and obstacle, imposed at both knots
-    obstacles = [*problem.workspace.discs, *problem.workspace.polygons]
-    TH = opti.variable(len(obstacles), K) if obstacles else None
-    for o, obs in enumerate(obstacles):
-        for j in range(K):
-            n = ca.vertcat(ca.cos(TH[o, j]), ca.sin(TH[o, j]))
-            for k in (j, j + 1):
-                if hasattr(obs, "radius"):
-                    require("obstacles", n.T @ (obs.center - MU[:, k]) - support(k, n) - obs.radius - r_rob,
-                            (obs.name, k))
-                else:
-                    for v in obs.vertices:
-                        require("obstacles", n.T @ (v - MU[:, k]) - support(k, n) - r_rob, (obs.name, k))
-
-    # symmetric positive definite step maps: the decoupled law realises the planned motion
-    if cov:
-        for j in range(K):
-            G = Phis[j].T @ Phis[j + 1]
-            opti.subject_to(G[0, 1] == G[1, 0])
-            require("step", G[0, 0] - 1e-3, ("step map", j))
-            require("step", G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0] - 1e-6, ("step map", j))
-
-    # non-degeneracy: lambda_min(Sigma) >= e
-    lam_floor = c["min_eigenvalue"] if c["min_eigenvalue"] is not None else 1e-4 * float(np.linalg.eigvalsh(S0)[0])
-    for k in range(1, K + 1):
-        if cov:
-            Sk = Sigma(k)
-            require("degeneracy", Sk[0, 0] - lam_floor, ("lambda_min", k))
-            require("degeneracy", (Sk[0, 0] - lam_floor) * (Sk[1, 1] - lam_floor) - Sk[0, 1] ** 2, ("lambda_min", k))
+            P = ca.horzcat(ca.DM([1.0, 0.0, 0.0, 1.0]), nlp.var(4, K))  # Phi row-major
+            Phis = [ca.reshape(P[:, k], 2, 2).T for k in range(K + 1)]
         else:
-            require("degeneracy", P[0, k] - np.sqrt(lam_floor / np.trace(S0) * 2), ("lambda_min", k))
+            P = ca.horzcat(ca.DM([[1.0]]), nlp.var(1, K))
+            Phis = [P[0, k] * ca.DM.eye(2) for k in range(K + 1)]
+        if problem.T is None:
+            Tvar = nlp.var(1, 1, lb=problem.T_bounds[0], ub=problem.T_bounds[1])
+            h = Tvar / K
+        else:
+            Tvar = problem.T
+            h = problem.T / K
 
-    # grouping: every pairwise distance <= D (convex: holds between knots)
-    if c["grouping"] is not None:
-        D = c["grouping"]
+        # IPOPT satisfies constraints to its tolerance: keep a sliver of room so that "inside" is inside
+        extent = float(np.ptp(problem.workspace.bounds.vertices, axis=0).max())
+        safety = 1e-7 * extent
+
+        def Sigma(k):
+            return Phis[k] @ S0 @ Phis[k].T
+
+        def support(k, a):
+            """Support function of the enclosing set at knot k in the unit direction a (SX column)."""
+            if cov:
+                return sqrt_rho * ca.sqrt(ca.sumsqr(F0.T @ (Phis[k].T @ a)) + 1e-16)
+            return sqrt_rho * np.sqrt(np.trace(S0)) * P[0, k]
+
+        def inside(k, A, b):
+            """Slack (m,) of the enclosing set, inflated by the robot radius, in the half-planes A x <= b
+            (unit normals): b - A mu - sqrt(rho a^T Sigma a) - r, for all rows at once."""
+            A = np.asarray(A, float)
+            if cov:
+                W = ca.DM(F0.T) @ (Phis[k].T @ ca.DM(A.T))
+                h_k = sqrt_rho * ca.sqrt(ca.sum1(W**2).T + 1e-16)
+            else:
+                h_k = sqrt_rho * np.sqrt(np.trace(S0)) * P[0, k] * ca.DM(np.linalg.norm(A, axis=1))
+            return ca.DM(b) - ca.DM(A) @ MU[:, k] - h_k - r_rob - safety
+
+        def pair_lengths2(M, V):
+            """Squared lengths (p,) of M v for the rows v of V (p, 2)."""
+            return ca.sum1((M @ ca.DM(np.asarray(V, float).T)) ** 2).T
+
+        def require(name, expr, where):
+            nlp.geq(expr, name, where)
+
+        # containment in the assigned cell at both knots of every interval (convex: holds in between)
+        for j in range(K):
+            cell = cells[cell_of[j]]
+            for k in (j, j + 1):
+                if k:
+                    require("corridor", inside(k, cell.A, cell.b), (cell.name, k))
+        if problem.workspace.cells:
+            bnd = problem.workspace.bounds
+            for k in range(1, K + 1):
+                require("bounds", inside(k, bnd.A, bnd.b), (bnd.name, k))
+
+        # obstacles: a separating direction per interval and obstacle, imposed at both knots
+        obstacles = [*problem.workspace.discs, *problem.workspace.polygons]
+        TH = nlp.var(len(obstacles), K) if obstacles else None
+        for o, obs in enumerate(obstacles):
+            for j in range(K):
+                n = ca.vertcat(ca.cos(TH[o, j]), ca.sin(TH[o, j]))
+                for k in (j, j + 1):
+                    far = -ca.dot(n, MU[:, k]) - support(k, n) - r_rob - safety
+                    if hasattr(obs, "radius"):
+                        require("obstacles", _dot(obs.center, n) - obs.radius + far, (obs.name, k))
+                    else:
+                        require("obstacles", ca.DM(obs.vertices) @ n + far, (obs.name, k))
+
+        # symmetric positive definite step maps: the decoupled law realises the planned motion
+        if cov:
+            for j in range(K):
+                G = Phis[j].T @ Phis[j + 1]
+                nlp.eq(G[0, 1] - G[1, 0], 0.0)
+                require("step", G[0, 0] - 1e-3, ("step map", j))
+                require("step", G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0] - 1e-6, ("step map", j))
+
+        # non-degeneracy: lambda_min(Sigma) >= e
+        lam_floor = c["min_eigenvalue"] if c["min_eigenvalue"] is not None else 1e-4 * float(np.linalg.eigvalsh(S0)[0])
         for k in range(1, K + 1):
-            if not cov:
-                require("grouping", D - setup.l_max * P[0, k], ("max distance", k))
-            elif setup.hull is not None:
-                hv = setup.hull
-                for a in range(len(hv)):
-                    for b in range(a + 1, len(hv)):
-                        require("grouping", D**2 - ca.sumsqr(Phis[k] @ (hv[a] - hv[b])), ("max distance", k))
-            else:  # ellipse diameter bound
+            if cov:
                 Sk = Sigma(k)
-                lam_max = 0.5 * (Sk[0, 0] + Sk[1, 1]) + ca.sqrt(0.25 * (Sk[0, 0] - Sk[1, 1]) ** 2 + Sk[0, 1] ** 2 + 1e-16)
-                require("grouping", D**2 - 4 * rho * lam_max, ("max distance", k))
+                require("degeneracy", Sk[0, 0] - lam_floor, ("lambda_min", k))
+                require("degeneracy", (Sk[0, 0] - lam_floor) * (Sk[1, 1] - lam_floor) - Sk[0, 1] ** 2, ("lambda_min", k))
+            else:
+                require("degeneracy", P[0, k] - np.sqrt(lam_floor / np.trace(S0) * 2), ("lambda_min", k))
 
-    # separation: every pairwise distance >= s, at the knots
-    if c["separation"] is not None:
-        s = c["separation"]
-        for k in range(1, K + 1):
-            if not cov:
-                require("separation", setup.l_min * P[0, k] - s, ("min distance", k))
-                continue
-            for v in setup.pairs:
-                require("separation", ca.sumsqr(Phis[k] @ v) - s**2, ("min distance", k))
-            if np.isfinite(setup.pair_floor):
-                cfl = (s / setup.pair_floor) ** 2
-                G = Phis[k].T @ Phis[k]
-                require("separation", G[0, 0] - cfl, ("sigma_min(Phi)", k))
-                require("separation", (G[0, 0] - cfl) * (G[1, 1] - cfl) - G[0, 1] ** 2, ("sigma_min(Phi)", k))
+        # grouping: every pairwise distance <= D (convex: holds between knots)
+        if c["grouping"] is not None:
+            D = c["grouping"]
+            for k in range(1, K + 1):
+                if not cov:
+                    require("grouping", D - setup.l_max * P[0, k], ("max distance", k))
+                elif setup.hull is not None:
+                    hv = setup.hull
+                    ia, ib = np.triu_indices(len(hv), 1)
+                    require("grouping", D**2 - pair_lengths2(Phis[k], hv[ia] - hv[ib]), ("max distance", k))
+                else:  # ellipse diameter bound
+                    Sk = Sigma(k)
+                    lam_max = 0.5 * (Sk[0, 0] + Sk[1, 1]) + ca.sqrt(0.25 * (Sk[0, 0] - Sk[1, 1]) ** 2 + Sk[0, 1] ** 2 + 1e-16)
+                    require("grouping", D**2 - 4 * rho * lam_max, ("max distance", k))
 
-    # speed: every robot's (constant) velocity within every interval
-    if c["max_speed"] is not None:
-        vmax = c["max_speed"]
+        # separation: every pairwise distance >= s, at the knots
+        if c["separation"] is not None:
+            s = sep_target
+            for k in range(1, K + 1):
+                if not cov:
+                    require("separation", setup.l_min * P[0, k] - s, ("min distance", k))
+                    continue
+                require("separation", pair_lengths2(Phis[k], setup.pairs) - s**2, ("min distance", k))
+                if np.isfinite(setup.pair_floor):
+                    cfl = (s / setup.pair_floor) ** 2
+                    G = Phis[k].T @ Phis[k]
+                    require("separation", G[0, 0] - cfl, ("sigma_min(Phi)", k))
+                    require("separation", (G[0, 0] - cfl) * (G[1, 1] - cfl) - G[0, 1] ** 2, ("sigma_min(Phi)", k))
+
+        # speed: every robot's (constant) velocity within every interval
+        if c["max_speed"] is not None:
+            vmax = c["max_speed"]
+            for j in range(K):
+                dmu = MU[:, j + 1] - MU[:, j]
+                dPhi = Phis[j + 1] - Phis[j]
+                if setup.hull is not None:
+                    vel = ca.repmat(dmu, 1, len(setup.hull)) + dPhi @ ca.DM(setup.hull.T)
+                    require("speed", (vmax * h) ** 2 - ca.sum1(vel**2).T, ("robot speed", j))
+                else:
+                    dF = dPhi @ F0
+                    require("speed", vmax * h - ca.sqrt(ca.sumsqr(dmu) + 1e-16) - sqrt_rho * ca.sqrt(ca.sumsqr(dF) + 1e-16),
+                            ("robot speed", j))
+
+        # target and waypoints
+        def state_constraints(k, entry, label):
+            if "mu" in entry:
+                nlp.eq(MU[:, k], entry["mu"])
+            if "Sigma" in entry:
+                Sk = Sigma(k)
+                St = entry["Sigma"]
+                nlp.eq(ca.vertcat(Sk[0, 0], Sk[0, 1], Sk[1, 1]), [St[0, 0], St[0, 1], St[1, 1]])
+            if "sigma" in entry:
+                nlp.eq(P[0, k], np.sqrt(entry["sigma"] / np.trace(S0)))
+            if "region" in entry:
+                reg = entry["region"]
+                require("target region" if label == "target" else "waypoint region", inside(k, reg.A, reg.b),
+                        (reg.name, k))
+
+        state_constraints(K, tgt, "target")
+        for wp in problem.waypoints:
+            state_constraints(wp["knot"], wp, "waypoint")
+
+        # cost: exact energy, or time (with the energy as a 1e-6 tie-breaker)
+        energy = 0
         for j in range(K):
             dmu = MU[:, j + 1] - MU[:, j]
-            dPhi = Phis[j + 1] - Phis[j]
-            if setup.hull is not None:
-                for v in setup.hull:
-                    require("speed", (vmax * h) ** 2 - ca.sumsqr(dmu + dPhi @ v), ("robot speed", j))
+            dF = (Phis[j + 1] - Phis[j]) @ F0
+            energy += N * (ca.sumsqr(dmu) + ca.sumsqr(dF)) / h
+        objective = Tvar + 1e-6 * energy / max(1.0, N) if problem.cost == "time" else energy
+
+        # warm start: the geodesic's shape along the corridor's centre line
+        if warm_start == "geodesic":
+            mu_w = _warm_mean(path_pts, cell_of, K)
+            if obstacles and not problem.workspace.cells:
+                # route the warm start's mean around the obstacles, with room for a shrunken group
+                room = r_rob + 0.5 * np.sqrt(rho * float(np.linalg.eigvalsh(S0)[0]))
+                for _ in range(4):
+                    path = _grid_path(problem.workspace, setup.mu0, goal, room)
+                    if path is not None:
+                        mu_w = _resample(path, K + 1)
+                        break
+                    room *= 0.5
+            nlp.init(MU[:, 1:], mu_w[1:].T)
+            if "Sigma" in tgt:
+                Tm = transport_map(S0, tgt["Sigma"])
+            elif "sigma" in tgt:
+                Tm = np.sqrt(tgt["sigma"] / np.trace(S0)) * np.eye(2)
             else:
-                dF = dPhi @ F0
-                require("speed", vmax * h - ca.sqrt(ca.sumsqr(dmu) + 1e-16) - sqrt_rho * ca.sqrt(ca.sumsqr(dF) + 1e-16),
-                        ("robot speed", j))
+                Tm = np.eye(2)
+            for k in range(K + 1):
+                s = k / K
+                M = (1 - s) * np.eye(2) + s * Tm
+                if k:
+                    nlp.init(P[:, k], M.ravel() if cov else M[0, 0])
+            if TH is not None:
+                for o, obs in enumerate(obstacles):
+                    centre = obs.center if hasattr(obs, "radius") else obs.centroid
+                    mid = 0.5 * (mu_w[:-1] + mu_w[1:])
+                    ang = np.arctan2(centre[1] - mid[:, 1], centre[0] - mid[:, 0])
+                    nlp.init(TH[o, :], ang)
+            if problem.T is None:
+                nlp.init(Tvar, 0.5 * sum(problem.T_bounds))
 
-    # target and waypoints
-    def state_constraints(k, entry, label):
-        if "mu" in entry:
-            opti.subject_to(MU[:, k] == entry["mu"])
-        if "Sigma" in entry:
-            Sk = Sigma(k)
-            St = entry["Sigma"]
-            opti.subject_to(ca.vertcat(Sk[0, 0], Sk[0, 1], Sk[1, 1]) == np.array([St[0, 0], St[0, 1], St[1, 1]]))
-        if "sigma" in entry:
-            opti.subject_to(P[0, k] == np.sqrt(entry["sigma"] / np.trace(S0)))
-        if "region" in entry:
-            reg = entry["region"]
-            for a, b in zip(reg.A, reg.b):
-                require("target region" if label == "target" else "waypoint region",
-                        b - _dot(a, MU[:, k]) - support(k, a) - r_rob, (reg.name, k))
+        solver = nlp.build(objective, {"max_iter": int(problem.solver["max_iter"]), "tol": float(problem.solver["tol"]),
+                                       "print_level": 5 if loud else 0, "sb": "yes"})
+        build_time = time.perf_counter() - t_build
+        t_build = time.perf_counter()  # a retry's build starts now
+        t_solve = time.perf_counter()
+        value, stats = nlp.solve(solver)
+        solve_time = time.perf_counter() - t_solve
+        ipopt_status = stats.get("return_status", "unknown")
+        status = _status(ipopt_status)
 
-    state_constraints(K, tgt, "target")
-    for wp in problem.waypoints:
-        state_constraints(wp["knot"], wp, "waypoint")
-
-    # cost: exact energy, or time (with the energy as a 1e-6 tie-breaker)
-    energy = 0
-    for j in range(K):
-        dmu = MU[:, j + 1] - MU[:, j]
-        dF = (Phis[j + 1] - Phis[j]) @ F0
-        energy += N * (ca.sumsqr(dmu) + ca.sumsqr(dF)) / h
-    if problem.cost == "time":
-        opti.minimize(Tvar + 1e-6 * energy / max(1.0, N))
-    else:
-        opti.minimize(energy)
-
-    # warm start: the geodesic's shape along the corridor's centre line
-    if warm_start == "geodesic":
-        mu_w = _warm_mean(path_pts, cell_of, K)
-        opti.set_initial(MU, mu_w.T)
-        if "Sigma" in tgt:
-            Tm = transport_map(S0, tgt["Sigma"])
-        elif "sigma" in tgt:
-            Tm = np.sqrt(tgt["sigma"] / np.trace(S0)) * np.eye(2)
+        mu_k = np.asarray(value(MU)).reshape(2, K + 1).T
+        if cov:
+            Phi_k = np.asarray(value(P)).reshape(4, K + 1).T.reshape(K + 1, 2, 2)
         else:
-            Tm = np.eye(2)
-        for k in range(K + 1):
-            s = k / K
-            M = (1 - s) * np.eye(2) + s * Tm
-            opti.set_initial(P[:, k], M.ravel() if cov else M[0, 0])
-        if TH is not None:
-            for o, obs in enumerate(obstacles):
-                centre = obs.center if hasattr(obs, "radius") else obs.centroid
-                mid = 0.5 * (mu_w[:-1] + mu_w[1:])
-                ang = np.arctan2(centre[1] - mid[:, 1], centre[0] - mid[:, 0])
-                opti.set_initial(TH[o, :], ang)
-        if problem.T is None:
-            opti.set_initial(Tvar, 0.5 * sum(problem.T_bounds))
+            Phi_k = np.asarray(value(P)).reshape(K + 1)[:, None, None] * np.eye(2)
+        T_val = float(value(Tvar).ravel()[0]) if problem.T is None else problem.T
+        times = np.linspace(0.0, T_val, K + 1)
+        margins = {}
+        for name, (vals, wheres) in nlp.groups(value).items():
+            i = int(np.argmin(vals))
+            margins[name] = {"min": float(vals[i]), "where": f"{wheres[i][0]} at t = {times[min(wheres[i][1], K)]:.4g}"}
+        result = Plan(times=times, mu=mu_k, Phi=Phi_k, Sigma0=S0, n_robots=N, abstraction=problem.abstraction,
+                      energy=exact_energy(times, mu_k, Phi_k, S0, N), status=status, ipopt_status=ipopt_status,
+                      iterations=int(stats.get("iter_count", -1)), build_time=build_time, solve_time=solve_time,
+                      margins=margins, cells=cell_of, rho=rho, objective=float(value(objective).ravel()[0]))
+        return result, nlp, value, times
 
-    verbose = problem.solver["verbose"] if verbose is None else verbose
-    opti.solver("ipopt", {"print_time": False},
-                {"max_iter": int(problem.solver["max_iter"]), "tol": float(problem.solver["tol"]),
-                 "print_level": 5 if verbose else 0, "sb": "yes", "mu_strategy": "adaptive"})
-    build_time = time.perf_counter() - t_build
-    t_solve = time.perf_counter()
-    try:
-        sol = opti.solve()
-        value = sol.value
-        stats = sol.stats()
-    except RuntimeError:
-        value = opti.debug.value
-        stats = opti.stats()
-    solve_time = time.perf_counter() - t_solve
-    ipopt_status = stats.get("return_status", "unknown")
-    status = _status(ipopt_status)
-
-    mu_k = np.asarray(value(MU)).reshape(2, K + 1).T
-    if cov:
-        Phi_k = np.asarray(value(P)).reshape(4, K + 1).T.reshape(K + 1, 2, 2)
-    else:
-        Phi_k = np.asarray(value(P)).reshape(K + 1)[:, None, None] * np.eye(2)
-    T_val = float(value(Tvar)) if problem.T is None else problem.T
-    times = np.linspace(0.0, T_val, K + 1)
-    margins = {}
-    for name, items in groups.items():
-        vals = np.array([float(value(e)) for e, _ in items])
-        i = int(np.argmin(vals))
-        margins[name] = {"min": float(vals[i]), "where": f"{items[i][1][0]} at t = {times[min(items[i][1][1], K)]:.4g}"}
-    result = Plan(times=times, mu=mu_k, Phi=Phi_k, Sigma0=S0, n_robots=N, abstraction=problem.abstraction,
-                  energy=exact_energy(times, mu_k, Phi_k, S0, N), status=status, ipopt_status=ipopt_status,
-                  iterations=int(stats.get("iter_count", -1)), build_time=build_time, solve_time=solve_time,
-                  margins=margins, cells=cell_of, rho=rho, objective=float(value(opti.f)))
-    if c["separation"] is not None:
-        result.margins["separation (dense grid)"] = _separation_dense(result, setup, c["separation"])
+    sep = c["separation"]
+    sep_target = sep
+    total_build = total_solve = 0.0
+    for attempt in range(4):
+        result, nlp, value, times = solve_once(sep_target, t_build)
+        total_build += result.build_time
+        total_solve += result.solve_time
+        t_build = time.perf_counter()
+        if sep is None or not result.success:
+            break
+        dense = _separation_dense(result, setup, sep)
+        result.margins["separation (dense grid)"] = dense
+        if dense["min"] >= 0:
+            break
+        # separation dips between knots: ask for that much more at the knots and solve again
+        sep_target += 2.0 * -dense["min"] + 1e-9 * sep
+    result.build_time, result.solve_time = total_build, total_solve
+    result.info["separation_target"] = sep_target
+    result.info["attempts"] = attempt + 1
     if raise_on_failure and not result.success:
-        raise _failure(result, groups, value, times, K)
+        raise _failure(result, nlp.groups(value), times, K)
     return result
 
 
@@ -605,13 +674,12 @@ def _separation_dense(result, setup, s, per_interval=20):
     return {"min": float(worst), "where": where}
 
 
-def _failure(result, groups, value, times, K):
+def _failure(result, groups, times, K):
     worst_name, worst_val, worst_where = None, np.inf, None
-    for name, items in groups.items():
-        for e, where in items:
-            v = float(value(e))
-            if v < worst_val:
-                worst_name, worst_val, worst_where = name, v, where
+    for name, (vals, wheres) in groups.items():
+        i = int(np.argmin(vals))
+        if vals[i] < worst_val:
+            worst_name, worst_val, worst_where = name, float(vals[i]), wheres[i]
     if result.status == "infeasible" or (worst_val < -1e-6):
         what = (f"the {worst_name} constraint is violated by {-worst_val:.4g} at {worst_where[0]}, "
                 f"t = {times[min(worst_where[1], K)]:.4g}") if worst_name else "no constraint group is violated"
@@ -620,3 +688,91 @@ def _failure(result, groups, value, times, K):
                                       f"obstacle in the way)")
     return SolverError(f"planning failed: IPOPT returned {result.ipopt_status} (status {result.status!r}) after "
                        f"{result.iterations} iterations; try more solver.max_iter, more intervals, or verbose = true")
+
+
+class _NLP:
+    """A small builder of a CasADi SX nonlinear program, solved by IPOPT through nlpsol.
+
+    SX expression graphs evaluate much faster than Opti's MX ones for problems made of many small
+    scalar constraints, as this one is.
+    """
+
+    def __init__(self):
+        import casadi as ca
+
+        self.ca = ca
+        self.x, self.lbx, self.ubx, self.x0 = [], [], [], []
+        self.g, self.lbg, self.ubg = [], [], []
+        self.tags = []  # (group, where, start, stop) of inequality rows in g
+        self.rows = 0
+
+    def var(self, n, m, lb=-np.inf, ub=np.inf):
+        ca = self.ca
+        v = ca.SX.sym(f"x{len(self.x)}", n, m)
+        self.x.append(ca.vec(v))
+        self.lbx.append(np.full(n * m, lb))
+        self.ubx.append(np.full(n * m, ub))
+        self.x0.append(np.zeros(n * m))
+        return v
+
+    def geq(self, expr, group, where):
+        start = self.rows
+        self.g.append(self.ca.vec(self.ca.SX(expr)))
+        n = self.g[-1].numel()
+        self.rows += n
+        self.lbg.append(np.zeros(n))
+        self.ubg.append(np.full(n, np.inf))
+        self.tags.append((group, where, start, start + n))
+
+    def eq(self, expr, value):
+        e = self.ca.vec(self.ca.SX(expr))
+        self.g.append(e)
+        self.rows += e.numel()
+        val = np.broadcast_to(np.asarray(value, float).ravel(), (e.numel(),))
+        self.lbg.append(val.copy())
+        self.ubg.append(val.copy())
+
+    def init(self, expr, value):
+        self._pending = getattr(self, "_pending", [])
+        # vec() is column-major: flatten the value the same way
+        self._pending.append((self.ca.vec(self.ca.SX(expr)), np.asarray(value, float).ravel(order="F")))
+
+    def build(self, objective, ipopt_options):
+        ca = self.ca
+        self.X = ca.vertcat(*self.x)
+        self.G = ca.vertcat(*self.g)
+        self.f = objective
+        x0 = np.concatenate(self.x0)
+        # initial values: each pending expression is a sub-vector of X
+        index = {str(self.X[i]): i for i in range(self.X.numel())}
+        for e, val in getattr(self, "_pending", []):
+            for i in range(e.numel()):
+                x0[index[str(e[i])]] = val[i] if val.size > 1 else val[0]
+        self.x0v = x0
+        return ca.nlpsol("groupplan", "ipopt", {"x": self.X, "f": objective, "g": self.G},
+                         {"print_time": False, "ipopt": ipopt_options})
+
+    def solve(self, solver):
+        ca = self.ca
+        res = solver(x0=self.x0v, lbx=np.concatenate(self.lbx), ubx=np.concatenate(self.ubx),
+                     lbg=np.concatenate(self.lbg), ubg=np.concatenate(self.ubg))
+        x_opt = np.asarray(res["x"]).ravel()
+        self.g_opt = np.asarray(res["g"]).ravel()
+        stats = solver.stats()
+        fn_cache = {}
+
+        def value(expr):
+            key = id(expr)
+            if key not in fn_cache:
+                fn_cache[key] = ca.Function("v", [self.X], [expr])
+            return np.asarray(fn_cache[key](x_opt))
+
+        return value, stats
+
+    def groups(self, value=None):
+        out = {}
+        for group, where, a, b in self.tags:
+            vals, wheres = out.setdefault(group, ([], []))
+            vals.extend(self.g_opt[a:b].tolist())
+            wheres.extend([where] * (b - a))
+        return {k: (np.array(v), w) for k, (v, w) in out.items()}
