@@ -335,20 +335,31 @@ def _precheck(problem, setup):
     first = ws.free_cells[0]
 
     def ellipse_support(A, Sigma):
+        if problem.abstraction == "variance":  # the circle of radius sqrt(rho sigma)
+            return np.sqrt(rho * np.trace(Sigma)) * np.linalg.norm(A, axis=1)
         return np.sqrt(rho * np.einsum("ij,jk,ik->i", A, Sigma, A))
 
     slack = first.b - first.A @ setup.mu0 - ellipse_support(first.A, Sigma0) - r
     if slack.min() < 0:
         shape = "circle" if problem.abstraction == "variance" else "ellipse"
+        if c["bound"] != "invariant":
+            advice = "use the tight bound (constraints.bound = 'invariant') or enlarge that cell"
+        elif problem.abstraction == "variance":
+            advice = ("the circle must hold the whole formation, which eq. (34) can only scale: enlarge that cell "
+                      "or use the covariance abstraction, whose ellipse fits the formation's shape")
+        else:
+            advice = "enlarge that cell"
         raise InfeasibleProblemError(
             f"containment at t = 0: the initial enclosing {shape} (bound {c['bound']!r}, rho = {rho:.4g}) leaves "
-            f"{first.name} by {-slack.min():.4g}; use a tighter bound (constraints.bound = 'invariant') or "
-            f"enlarge that cell")
+            f"{first.name} by {-slack.min():.4g}; {advice}")
     for cell in ws.free_cells:
         _, r_in = cell.chebyshev()
         if r_in <= r:
             raise InfeasibleProblemError(f"containment: {cell.name} has inscribed radius {r_in:.4g}, not more than "
                                          f"the robot radius {r}")
+    if c["grouping"] is not None and setup.l_max > c["grouping"]:
+        raise InfeasibleProblemError(f"grouping at t = 0: the farthest robots are {setup.l_max:.4g} apart, more "
+                                     f"than constraints.grouping = {c['grouping']}")
     if c["separation"] is not None:
         s = c["separation"]
         if problem.abstraction == "variance":

@@ -6,6 +6,7 @@ energy against ``plan.energy``, and every robot's clearance from the free space'
 every integration step.
 """
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,6 +83,12 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
     if gains is None:
         gains = Gains(cfg["K_mu"], cfg["k_sigma"], d=2, abstraction=problem.abstraction)
     n_per = int(np.ceil(plan.T / Tc - 1e-9))
+    knot_periods = np.diff(plan.times) / Tc
+    if hold == "velocity" and np.abs(knot_periods - np.round(knot_periods)).max() > 1e-6:
+        warnings.warn(f"the plan's knots ({plan.times[1] - plan.times[0]:.6g} apart) are not control instants "
+                      f"(control period {Tc:.6g}): the robots' held velocities change mid-period, and the "
+                      f"feedback corrects the difference; choose a control period that divides the knot spacing "
+                      f"for exact tracking", stacklevel=2)
     ws, radius = problem.workspace, problem.robot_radius
     ever_out = np.zeros(problem.n_robots, bool)
 
