@@ -116,6 +116,19 @@ def load_problem(path):
     return problem_from_dict(data, source=str(path))
 
 
+def _describe(schema, path):
+    """The description of the schema node at a document path (for error messages)."""
+    node = schema
+    for part in path:
+        if isinstance(part, int):
+            node = node.get("items", {})
+        else:
+            node = node.get("properties", {}).get(part, {})
+        if "$ref" in node:
+            node = schema["$defs"][node["$ref"].split("/")[-1]]
+    return node.get("description", "")
+
+
 def _key(path_parts):
     out = ""
     for p in path_parts:
@@ -134,8 +147,10 @@ def problem_from_dict(data, *, source="<dict>"):
         msg = err.message
         if err.validator == "additionalProperties":
             msg = msg.replace("Additional properties are not allowed", "unknown key(s)")
-        if err.validator in ("oneOf", "anyOf") and err.schema.get("description"):
-            msg = f"{msg}; expected: {err.schema['description']}"
+        if err.validator in ("oneOf", "anyOf", "not"):
+            keys = sorted(err.instance) if isinstance(err.instance, dict) else err.instance
+            described = _describe(problem_schema(), list(err.absolute_path))
+            msg = f"this combination of keys is not allowed: {keys}" + (f"; expected: {described}" if described else "")
         raise ProblemFileError(f"{source}: {_key(err.absolute_path)}: {msg}")
 
     def fail(key, problem):
