@@ -40,6 +40,9 @@ from .problem import problem_from_dict as problem_from_dict
 from .problem import problem_schema as problem_schema
 from .tracking import TrackResult as TrackResult
 from .tracking import track as track
+from .verify import VerificationReport as VerificationReport
+from .verify import full_state_optimum as full_state_optimum
+from .verify import verify as verify
 from .simulate import Faults as Faults
 from .simulate import SimulationResult as SimulationResult
 from .simulate import simulate as simulate

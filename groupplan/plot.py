@@ -124,3 +124,46 @@ def group_state_figure(result, reference=None, *, figsize=(10, 6)):
     for a in axes.ravel():
         a.set_xlabel("t")
     return fig
+
+
+def animation(result, path, *, frames=40, fps=10, obstacles=(), discs=(), cells=(), reference=None, dpi=80):
+    """Write a GIF of the robots and their enclosing set (matplotlib's Pillow writer: no ffmpeg)."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from .abstraction import unpack
+
+    fig = Figure(figsize=(7, 5.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    d = result.positions.shape[2]
+    for poly in cells:
+        p = np.asarray(poly)
+        ax.fill(p[:, 0], p[:, 1], facecolor="#eef5ff", edgecolor="#9bb8e0", lw=0.8, zorder=0)
+    draw_polygons(ax, obstacles, zorder=1)
+    draw_discs(ax, discs, zorder=1)
+    if reference is not None:
+        path_mu = np.array([reference(t)[:2] for t in np.linspace(result.t[0], result.t[-1], 200)])
+        ax.plot(path_mu[:, 0], path_mu[:, 1], ":", color="0.4", lw=1)
+    allpos = result.positions.reshape(-1, d)
+    pad = 0.1 * np.ptp(allpos, axis=0).max() + 1.0
+    ax.set_xlim(allpos[:, 0].min() - pad, allpos[:, 0].max() + pad)
+    ax.set_ylim(allpos[:, 1].min() - pad, allpos[:, 1].max() + pad)
+    ax.set_aspect("equal")
+    dots = ax.scatter(result.positions[0, :, 0], result.positions[0, :, 1], s=8, color="k", zorder=3)
+    (outline,) = ax.plot([], [], color="tab:red", lw=1.2)
+    title = ax.set_title("")
+    idx = np.unique(np.linspace(0, result.t.size - 1, frames).round().astype(int))
+
+    def update(k):
+        dots.set_offsets(result.positions[k, :, :2])
+        mu, S = unpack(result.g[k], d, result.abstraction)
+        xy = enclosure_outline(mu, S, result.rho, result.abstraction)
+        outline.set_data(xy[:, 0], xy[:, 1])
+        title.set_text(f"t = {result.t[k]:.2f}")
+        return dots, outline, title
+
+    anim = FuncAnimation(fig, update, frames=idx, blit=False)
+    anim.save(str(path), writer=PillowWriter(fps=fps), dpi=dpi)
+    return path

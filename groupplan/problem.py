@@ -143,7 +143,9 @@ def problem_from_dict(data, *, source="<dict>"):
     validator = jsonschema.Draft202012Validator(problem_schema())
     errors = sorted(validator.iter_errors(data), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
     if errors:
-        err = jsonschema.exceptions.best_match(errors)
+        # an unknown key is the likeliest mistake (a typo) and explains the others: report it first
+        unknown = [e for e in errors if e.validator == "additionalProperties"]
+        err = unknown[0] if unknown else jsonschema.exceptions.best_match(errors)
         msg = err.message
         if err.validator == "additionalProperties":
             msg = msg.replace("Additional properties are not allowed", "unknown key(s)")
