@@ -1,5 +1,7 @@
 """Argument checks shared by the public functions (one place, one wording)."""
 
+import math
+
 import numpy as np
 
 from .errors import InputError
@@ -61,7 +63,8 @@ def as_vector(x, size, name):
         raise InputError(f"{name} must be a numeric vector of length {size}; got {type(x).__name__}") from exc
     if arr.shape != (size,):
         raise InputError(f"{name} must have shape ({size},); got {arr.shape}")
-    if not np.isfinite(arr).all():
+    # a sum of a few floats propagates NaN and inf; only if it is not finite look closer
+    if not math.isfinite(sum(arr.tolist())) and not np.isfinite(arr).all():
         raise InputError(f"{name} must be finite; got {arr.tolist()}")
     return arr
 

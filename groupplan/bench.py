@@ -78,24 +78,67 @@ def bench_law(sizes_qp=(100, 1_000, 10_000), size_large=1_000_000, *, repeats=7,
     return rows
 
 
+def bench_plan(sizes=(10, 1_000_000), *, repeats=5, out=sys.stdout):
+    """Planning time on the same corridor (``problems/swarm_100k.toml``'s geometry) for N robots
+    drawn from the same disc: build and solve medians, side by side in one run.
+
+    Only the moments and rho* of the initial configuration depend on N; the optimal-control
+    problem on G is the same size for every N.
+    """
+    import copy
+
+    from .planner import plan as plan_mission
+    from .problem import problem_from_dict
+
+    base = _swarm_mission()
+    rows = []
+    print(f"{'N':>9} {'prepare+build [s]':>18} {'solve [s]':>10} {'total [s]':>10} {'iterations':>11} {'energy/N':>10}", file=out)
+    for n in sizes:
+        data = copy.deepcopy(base)
+        data["robots"] = {"count": n, "seed": 2026, "disc": {"center": [0.0, 0.0], "radius": 3.0}}
+        problem = problem_from_dict(data, source=f"<bench N={n}>")
+        builds, solves, totals = [], [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            result = plan_mission(problem)
+            totals.append(time.perf_counter() - t0)
+            builds.append(result.build_time)
+            solves.append(result.solve_time)
+        row = {"N": n, "build_s": float(np.median(builds)), "solve_s": float(np.median(solves)),
+               "total_s": float(np.median(totals)), "iterations": result.iterations, "energy_per_robot": result.energy / n}
+        rows.append(row)
+        print(f"{n:>9} {row['build_s']:>18.3f} {row['solve_s']:>10.3f} {row['total_s']:>10.3f} {row['iterations']:>11} "
+              f"{row['energy_per_robot']:>10.3f}", file=out)
+    print(f"\nratio of total planning time, N = {sizes[-1]} over N = {sizes[0]}: "
+          f"{rows[-1]['total_s'] / rows[0]['total_s']:.2f} (medians of {repeats})", file=out)
+    return rows
+
+
+def _swarm_mission():
+    import pathlib
+    import tomllib
+
+    path = pathlib.Path(__file__).resolve().parent.parent / "problems" / "swarm_100k.toml"
+    if path.exists():
+        return tomllib.loads(path.read_text())
+    raise FileNotFoundError(f"{path}: the benchmark uses the shipped swarm_100k mission's corridor")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="python -m groupplan.bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="which", required=True)
     law = sub.add_parser("law", help="closed-form law vs the QP, and against a numpy copy at large N")
     law.add_argument("--repeats", type=int, default=7)
     law.add_argument("--large", type=int, default=1_000_000, help="N for the large-N row (default 10^6)")
-    for extra in _EXTRA_BENCHES:
-        extra(sub)
+    pl = sub.add_parser("plan", help="planning time at N = 10 and N = 10^6 on the same corridor")
+    pl.add_argument("--repeats", type=int, default=5)
+    pl.add_argument("--large", type=int, default=1_000_000, help="N for the large row (default 10^6)")
     args = parser.parse_args(argv)
     if args.which == "law":
         bench_law(size_large=args.large, repeats=args.repeats)
     else:
-        args.run(args)
+        bench_plan((10, args.large), repeats=args.repeats)
     return 0
-
-
-#: Later benchmarks (planning, simulation) register a sub-parser here.
-_EXTRA_BENCHES = []
 
 
 if __name__ == "__main__":

@@ -20,6 +20,8 @@ eq. (15) under the swap x <-> y (sigma1 <-> sigma3). With the printed value, eq.
 gives the printed one, for the record); the tests check both against the QP.
 """
 
+import math
+
 import numpy as np
 
 from ._validate import as_positions, as_vector, check_abstraction, check_choice, check_finite_positions
@@ -64,7 +66,7 @@ def paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
     """
     # Python floats: this is O(1) work, and numpy scalar arithmetic would dominate it
     s1, s2, s3 = float(Sigma[0, 0]), float(Sigma[0, 1]), float(Sigma[1, 1])
-    ds1, ds2, ds3 = (float(v) for v in Sigma_dot)
+    ds1, ds2, ds3 = np.asarray(Sigma_dot, dtype=float).tolist()
     den = 4.0 * (s1 + s3) * (s1 * s3 - s2 * s2)
     b11 = (-s2 * s2 + s1 * s3 + s3 * s3) / den  # (14)
     b12 = -2.0 * s2 * s3 / den  # (15)
@@ -200,8 +202,9 @@ def decoupled_velocity(q, g_dot, abstraction="covariance", *, g=None, method="au
     d = q.shape[1]
     if g is None:
         mu, Sigma, _ = _moments(q)
-        if not np.isfinite(mu.sum() + Sigma.sum()):
+        if not math.isfinite(sum(mu.tolist()) + sum(Sigma.ravel().tolist())):
             check_finite_positions(q)  # sums propagate NaN/inf: only then look for the culprit
+            raise InputError("q: its moments overflow (positions too large for float64)")
         check_nondegenerate(mu, Sigma, abstraction)
         gain = _gain(mu, Sigma if abstraction == "covariance" else float(np.trace(Sigma)), g_dot,
                      abstraction, method)
