@@ -114,6 +114,71 @@ def bench_plan(sizes=(10, 1_000_000), *, repeats=5, out=sys.stdout):
     return rows
 
 
+def bench_missions(out=sys.stdout):
+    """Plan and track every shipped mission; one row each (the figures of the planner issue)."""
+    import pathlib
+
+    from .planner import plan as plan_mission
+    from .problem import load_problem
+    from .tracking import track
+
+    folder = pathlib.Path(__file__).resolve().parent.parent / "problems"
+    print(f"{'mission':<16} {'N':>7} {'abstr.':>6} {'status':>8} {'energy':>12} {'build [s]':>9} {'solve [s]':>9} "
+          f"{'realised/plan':>13} {'min clearance':>13} {'outside':>7} {'track [s]':>9}", file=out)
+    rows = []
+    for path in sorted(folder.glob("*.toml")):
+        problem = load_problem(path)
+        result = plan_mission(problem)
+        t0 = time.perf_counter()
+        run = track(problem, result)
+        t_track = time.perf_counter() - t0
+        rows.append({"mission": problem.name, "energy": result.energy, "ratio": run.energy_ratio,
+                     "clearance": run.min_clearance, "outside": run.robots_outside})
+        print(f"{problem.name:<16} {problem.n_robots:>7} {problem.abstraction[:5]:>6} {result.status:>8} "
+              f"{result.energy:>12.6g} {result.build_time:>9.2f} {result.solve_time:>9.2f} {run.energy_ratio:>13.8f} "
+              f"{run.min_clearance:>13.4g} {run.robots_outside:>7} {t_track:>9.1f}", file=out)
+    return rows
+
+
+def bench_geodesic(out=sys.stdout):
+    """Free-space plans against the closed-form geodesic energy N W2^2 / T, for growing K."""
+    from .geodesic import geodesic_energy
+    from .planner import plan as plan_mission
+    from .problem import problem_from_dict
+
+    q0 = [[5, 5], [5, 4], [4, 3], [6, 7], [9, 6], [7, 8], [3, 4], [2, 7], [4, 4], [6, 9]]
+    targets = {"covariance": ({"mu": [15.0, 2.0], "Sigma": [[0.6, 0.3], [0.3, 0.4]]}, [15.0, 2.0, 0.6, 0.3, 0.4]),
+               "variance": ({"mu": [15.0, 0.0], "sigma": 0.4}, [15.0, 0.0, 0.4])}
+    from .control import energy_rate
+    from .geodesic import Geodesic
+
+    print("The plan's affine-map parametrisation contains the geodesic, so its error is rounding for every K.\n"
+          "For contrast, the last column interpolates g (Sigma) linearly between the same knots: a naive\n"
+          "discretisation on G, whose exact energy (Simpson, 400 points per interval) converges like 1/K^2.", file=out)
+    print(f"{'abstraction':<12} {'K':>4} {'plan energy':>16} {'N W2^2/T':>16} {'plan error':>11} {'g-linear error':>15}",
+          file=out)
+    for ab, (target, g1) in targets.items():
+        for K in (1, 2, 5, 10, 20, 40):
+            problem = problem_from_dict({"abstraction": ab, "robots": {"positions": q0}, "horizon": {"T": 2.0},
+                                         "target": target, "workspace": {"bounds": [[-100, 100], [-100, 100]]},
+                                         "solver": {"intervals": K, "tol": 1e-10}})
+            energy = plan_mission(problem).energy
+            exact = geodesic_energy(problem.g0, g1, 2.0, 10, 2, ab)
+            geo = Geodesic(problem.g0, g1, 2.0, d=2, abstraction=ab)
+            knots = np.linspace(0, 2.0, K + 1)
+            lin = 0.0
+            for a, b in zip(knots[:-1], knots[1:]):
+                ga, gb = geo(a), geo(b)
+                rate = (gb - ga) / (b - a)
+                s = np.linspace(0, 1, 401)
+                w = np.ones(401)
+                w[1:-1:2], w[2:-1:2] = 4, 2
+                vals = [energy_rate(ga + si * (gb - ga), rate, 10, 2, ab) for si in s]
+                lin += (b - a) / 1200 * float(np.dot(w, vals))
+            print(f"{ab:<12} {K:>4} {energy:>16.10f} {exact:>16.10f} {abs(energy - exact) / exact:>11.1e} "
+                  f"{(lin - exact) / exact:>15.2e}", file=out)
+
+
 def _swarm_mission():
     import pathlib
     import tomllib
@@ -133,11 +198,17 @@ def main(argv=None):
     pl = sub.add_parser("plan", help="planning time at N = 10 and N = 10^6 on the same corridor")
     pl.add_argument("--repeats", type=int, default=5)
     pl.add_argument("--large", type=int, default=1_000_000, help="N for the large row (default 10^6)")
+    sub.add_parser("missions", help="plan and track every shipped mission (status, energy, tracking)")
+    sub.add_parser("geodesic", help="free-space plans vs the closed-form geodesic, for growing K")
     args = parser.parse_args(argv)
     if args.which == "law":
         bench_law(size_large=args.large, repeats=args.repeats)
-    else:
+    elif args.which == "plan":
         bench_plan((10, args.large), repeats=args.repeats)
+    elif args.which == "missions":
+        bench_missions()
+    else:
+        bench_geodesic()
     return 0
 
 

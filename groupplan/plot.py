@@ -6,8 +6,8 @@ window, and each function returns the figure it made.
 
 import numpy as np
 
-__all__ = ["enclosure_outline", "draw_enclosure", "draw_polygons", "draw_discs", "snapshot_figure",
-           "group_state_figure"]
+__all__ = ["enclosure_outline", "draw_enclosure", "draw_polygons", "draw_discs", "draw_workspace",
+           "snapshot_figure", "group_state_figure", "animation"]
 
 
 def enclosure_outline(mu, S, rho, abstraction, num=180):
@@ -41,6 +41,18 @@ def draw_discs(ax, discs, **style):
         ax.add_patch(Circle(centre, radius, **style))
 
 
+def draw_workspace(ax, cells=(), obstacles=(), discs=(), reference=None, span=(0.0, 1.0)):
+    """Corridor cells (light), obstacles (grey) and the reference's mean path (dotted)."""
+    for poly in cells:
+        p = np.asarray(poly)
+        ax.fill(p[:, 0], p[:, 1], facecolor="#eef5ff", edgecolor="#9bb8e0", lw=0.8, zorder=0)
+    draw_polygons(ax, obstacles, zorder=1)
+    draw_discs(ax, discs, zorder=1)
+    if reference is not None:
+        path = np.array([reference(t)[:2] for t in np.linspace(span[0], span[1], 200)])
+        ax.plot(path[:, 0], path[:, 1], ":", color="0.4", lw=1, label="planned mean")
+
+
 def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells=(), title=None,
                     reference=None, figsize=(8, 6.5)):
     """Robots at ``count`` evenly spaced control instants with their enclosing sets.
@@ -67,14 +79,7 @@ def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells
     rhos = rhos or {f"{result.bound} (rho = {result.rho:.2f})": result.rho}
     idx = np.unique(np.linspace(0, result.t.size - 1, count).round().astype(int))
     colours = ["tab:red", "tab:blue", "tab:green", "tab:purple"]
-    for poly in cells:
-        p = np.asarray(poly)
-        ax.fill(p[:, 0], p[:, 1], facecolor="#eef5ff", edgecolor="#9bb8e0", lw=0.8, zorder=0)
-    draw_polygons(ax, obstacles, zorder=1)
-    draw_discs(ax, discs, zorder=1)
-    if reference is not None:
-        path = np.array([reference(t)[:2] for t in np.linspace(result.t[0], result.t[-1], 200)])
-        ax.plot(path[:, 0], path[:, 1], ":", color="0.4", lw=1, label="planned mean")
+    draw_workspace(ax, cells, obstacles, discs, reference, (result.t[0], result.t[-1]))
     shade = np.linspace(0.35, 1.0, idx.size)
     for j, k in enumerate(idx):
         mu, S = unpack(result.g[k], d, result.abstraction)
@@ -138,14 +143,7 @@ def animation(result, path, *, frames=40, fps=10, obstacles=(), discs=(), cells=
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
     d = result.positions.shape[2]
-    for poly in cells:
-        p = np.asarray(poly)
-        ax.fill(p[:, 0], p[:, 1], facecolor="#eef5ff", edgecolor="#9bb8e0", lw=0.8, zorder=0)
-    draw_polygons(ax, obstacles, zorder=1)
-    draw_discs(ax, discs, zorder=1)
-    if reference is not None:
-        path_mu = np.array([reference(t)[:2] for t in np.linspace(result.t[0], result.t[-1], 200)])
-        ax.plot(path_mu[:, 0], path_mu[:, 1], ":", color="0.4", lw=1)
+    draw_workspace(ax, cells, obstacles, discs, reference, (result.t[0], result.t[-1]))
     allpos = result.positions.reshape(-1, d)
     pad = 0.1 * np.ptp(allpos, axis=0).max() + 1.0
     ax.set_xlim(allpos[:, 0].min() - pad, allpos[:, 0].max() + pad)
