@@ -10,6 +10,7 @@ Conventions, fixed here for the whole package (DESIGN.md sec. 1):
   ``[mu, sigma]`` for the ``"variance"`` abstraction.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -150,14 +151,14 @@ def _moments(q):
 def check_nondegenerate(mu, Sigma, abstraction, name="q"):
     """Raise DegenerateConfigurationError if phi is not a submersion at (mu, Sigma)."""
     if abstraction == "covariance" and Sigma.shape == (2, 2):
-        s1, s2, s3 = Sigma.ravel()[[0, 1, 3]].tolist()
+        (s1, s2), (_, s3) = Sigma.tolist()
         sigma = s1 + s3
     else:
         sigma = float(np.trace(Sigma))
     if abstraction == "covariance":
         if Sigma.shape == (2, 2):  # closed-form eigenvalue, no LAPACK call
             det = s1 * s3 - s2 * s2
-            lam_min = det / (0.5 * sigma + np.hypot(0.5 * (s1 - s3), s2)) if det > 0 else 0.0
+            lam_min = det / (0.5 * sigma + math.hypot(0.5 * (s1 - s3), s2)) if det > 0 else 0.0
         else:
             lam_min = float(np.linalg.eigvalsh(Sigma)[0])
         ratio = lam_min / sigma if sigma > 0 else 0.0

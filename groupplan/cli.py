@@ -88,7 +88,9 @@ def write_run(run, plan, problem, out):
                     fh.write(f"{t:.12g},{rid},{x:.12g},{y:.12g}\n")
         robots_file = "robots.csv"
     else:
-        np.savez_compressed(out / "robots.npz", t=sim.t, robot=sim.robot_ids, positions=sim.positions)
+        # a subset of the robots at every control instant, and every robot at a few instants
+        np.savez_compressed(out / "robots.npz", t=sim.t, robot=sim.robot_ids, positions=sim.positions,
+                            all_t=run.snapshot_t, all_positions=run.snapshots)
         robots_file = "robots.npz"
     np.savez_compressed(out / "run.npz", t=sim.t, g=sim.g, energy=sim.energy, step_t=sim.step_t, margin=sim.margin,
                         monitor=sim.monitor, positions=sim.positions, robot_ids=sim.robot_ids, rho=sim.rho,

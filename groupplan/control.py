@@ -65,7 +65,7 @@ def paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
         ``A`` with ``u_i = mu_dot + A (q_i - mu)``.
     """
     # Python floats: this is O(1) work, and numpy scalar arithmetic would dominate it
-    s1, s2, s3 = float(Sigma[0, 0]), float(Sigma[0, 1]), float(Sigma[1, 1])
+    (s1, s2), (_, s3) = np.asarray(Sigma, dtype=float).tolist()
     ds1, ds2, ds3 = np.asarray(Sigma_dot, dtype=float).tolist()
     den = 4.0 * (s1 + s3) * (s1 * s3 - s2 * s2)
     b11 = (-s2 * s2 + s1 * s3 + s3 * s3) / den  # (14)

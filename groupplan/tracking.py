@@ -39,6 +39,11 @@ class TrackResult:
         Worst containment margin in the enclosing set (:attr:`SimulationResult.min_margin`).
     tracking_error : float
         Largest |g(t) - g_d(t)| over the control instants.
+    snapshot_t : (S,) ndarray
+        Times at which every robot's position was kept.
+    snapshots : (S, N, 2) float32 ndarray
+        Every robot's position at ``snapshot_t`` (``simulation.positions`` holds a subset of the
+        robots at every control instant; this holds all of them at a few instants).
     """
 
     simulation: SimulationResult
@@ -49,10 +54,12 @@ class TrackResult:
     robots_outside: int
     min_margin: float
     tracking_error: float
+    snapshot_t: np.ndarray
+    snapshots: np.ndarray
 
 
 def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=None, integrator="rk4",
-          hold="velocity", record=None, progress=None):
+          hold="velocity", record=None, snapshots=11, progress=None):
     """Track ``plan`` with the problem's robots under the decoupled law.
 
     Parameters
@@ -69,6 +76,11 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
         Between broadcasts each robot holds its velocity (default: a plan moves every robot at
         constant velocity between knots, so this is exact when the knots are control instants),
         or applies the law with the extrapolated g (see :func:`groupplan.simulate`).
+
+    record : int or sequence of int, optional, keyword-only
+        Robots recorded at every control instant (see :func:`groupplan.simulate`).
+    snapshots : int, keyword-only
+        Evenly spaced instants at which every robot's position is kept.
 
     Returns
     -------
@@ -92,10 +104,16 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
     ws, radius = problem.workspace, problem.robot_radius
     ever_out = np.zeros(problem.n_robots, bool)
 
+    snap_t = np.linspace(0.0, n_per * Tc, max(int(snapshots), 0))
+    snaps = np.full((snap_t.size, problem.n_robots, 2), np.nan, dtype=np.float32)
+
     def clearance(t, q):
         c = ws.clearance(q, radius)
         if q.shape[0] == ever_out.size:
             ever_out[c < 0] = True
+            hit = np.flatnonzero(np.abs(snap_t - t) <= 0.5 * step * (1 - 1e-9))
+            if hit.size:
+                snaps[hit[0]] = q
         return float(c.min())
 
     run = simulate(problem.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step,
@@ -105,4 +123,4 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
     return TrackResult(simulation=run, energy=run.energy_total, plan_energy=plan.energy,
                        energy_ratio=run.energy_total / plan.energy if plan.energy > 0 else np.nan,
                        min_clearance=float(np.nanmin(run.monitor)), robots_outside=int(ever_out.sum()),
-                       min_margin=run.min_margin, tracking_error=err)
+                       min_margin=run.min_margin, tracking_error=err, snapshot_t=snap_t, snapshots=snaps)

@@ -162,6 +162,11 @@ def test_swarm_100k_mission():
     assert problem.n_robots == 100_000
     assert run.robots_outside == 0 and run.min_clearance > 0
     assert abs(run.energy_ratio - 1) <= 1e-2
+    # every robot kept at 11 instants; the last one is the plan's target state
+    assert run.snapshots.shape == (11, 100_000, 2) and np.isfinite(run.snapshots).all()
+    final = gp.group_state(run.snapshots[-1].astype(float))
+    assert np.allclose(final.mu, problem.target["mu"], atol=1e-4)
+    assert np.allclose(final.Sigma, problem.target["Sigma"], atol=1e-4)  # float32 storage
 
 
 def test_infeasible_mission_names_constraint_cell_and_time():
