@@ -32,6 +32,7 @@ the solve; its margin there is reported in ``plan.margins["separation"]``.
 """
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -663,6 +664,9 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
         # separation dips between knots: ask for that much more at the knots and solve again
         sep_target += 2.0 * -dense["min"] + 1e-9 * sep
     result.build_time, result.solve_time = total_build, total_solve
+    if result.status == "inaccurate":
+        warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
+                      f"margins are in plan.margins", stacklevel=2)
     result.info["separation_target"] = sep_target
     result.info["attempts"] = attempt + 1
     if raise_on_failure and not result.success:

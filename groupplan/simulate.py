@@ -390,6 +390,7 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
         del history[: max(0, len(history) - 1 - faults.delay)]
         rec_gb[k], rec_cmd[k] = g_b, cmd_b
 
+        mu_b0 = mu_dot_b = A_b = None
         if hold == "velocity":
             mu_b0, S_b0 = unpack(g_b, d, abstraction)
             if abstraction == "variance" and not S_b0 > 0 or abstraction == "covariance" and not np.linalg.eigvalsh(S_b0)[0] > 0:
@@ -397,7 +398,7 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
                                       f"definite); reduce faults.broadcast_noise")
             _, mu_dot_b, A_b = _gain(mu_b0, S_b0, cmd_b, abstraction, method)
 
-        def gain_at(tau, t_b=t_b, g_b=g_b, cmd_b=cmd_b):
+        def gain_at(tau, t_b=t_b, g_b=g_b, cmd_b=cmd_b, mu_b0=mu_b0, mu_dot_b=mu_dot_b, A_b=A_b):
             if hold == "velocity":
                 # every robot holds u_i(t_b): the group is at mu_b + s mu_dot, (I + s A) Sigma_b (I + s A),
                 # and the law there is A (I + s A)^{-1}

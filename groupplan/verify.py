@@ -133,7 +133,7 @@ def verify(problem, plan, run=None, *, samples=8, full_state=True, qp_tolerance=
     say("QP cross-check")
     worst_u = worst_e = worst_clar = 0.0
     t0 = time.perf_counter()
-    for label, q, g_dot in configs:
+    for _label, q, g_dot in configs:
         if not np.any(g_dot):
             continue
         u = decoupled_velocity(q, g_dot, ab)
@@ -141,7 +141,7 @@ def verify(problem, plan, run=None, *, samples=8, full_state=True, qp_tolerance=
         worst_u = max(worst_u, _rel(u, u_qp))
         e_cf = robot_energy(group_state(q, ab), g_dot)
         worst_e = max(worst_e, abs(np.sum(u_qp**2) - e_cf) / e_cf)
-    for label, q, g_dot in configs[:: max(1, len(configs) // 4)]:
+    for _label, q, g_dot in configs[:: max(1, len(configs) // 4)]:
         if np.any(g_dot):
             worst_clar = max(worst_clar, _rel(decoupled_velocity(q, g_dot, ab), qp_velocity(q, g_dot, ab, solver="CLARABEL")))
     n_conf = len(configs)
@@ -155,7 +155,7 @@ def verify(problem, plan, run=None, *, samples=8, full_state=True, qp_tolerance=
     say("null space")
     rng = np.random.default_rng(1)
     smallest_excess, worst_orth = np.inf, 0.0
-    for label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
+    for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
         if q.shape[0] > 500:
             q = q[:500]
         u = decoupled_velocity(q, g_dot, ab).ravel()
@@ -174,7 +174,7 @@ def verify(problem, plan, run=None, *, samples=8, full_state=True, qp_tolerance=
 
     say("decoupling")
     worst_dec = 0.0
-    for label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
+    for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
         g = group_state(q, ab).vector
         u = decoupled_velocity(q, g_dot, ab)
         rows = np.unique(np.linspace(0, q.shape[0] - 1, min(q.shape[0], 100)).astype(int))
