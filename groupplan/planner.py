@@ -638,7 +638,7 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
         T_val = float(value(Tvar).ravel()[0]) if problem.T is None else problem.T
         times = np.linspace(0.0, T_val, K + 1)
         margins = {}
-        for name, (vals, wheres) in nlp.groups(value).items():
+        for name, (vals, wheres) in nlp.groups().items():
             i = int(np.argmin(vals))
             margins[name] = {"min": float(vals[i]), "where": f"{wheres[i][0]} at t = {times[min(wheres[i][1], K)]:.4g}"}
         result = Plan(times=times, mu=mu_k, Phi=Phi_k, Sigma0=S0, n_robots=N, abstraction=problem.abstraction,
@@ -670,7 +670,7 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
     result.info["separation_target"] = sep_target
     result.info["attempts"] = attempt + 1
     if raise_on_failure and not result.success:
-        raise _failure(result, nlp.groups(value), times, K)
+        raise _failure(result, nlp.groups(), times, K)
     return result
 
 
@@ -720,6 +720,7 @@ class _NLP:
         self.g, self.lbg, self.ubg = [], [], []
         self.tags = []  # (group, where, start, stop) of inequality rows in g
         self.rows = 0
+        self.pending = []  # (expression, initial value) pairs
 
     def var(self, n, m, lb=-np.inf, ub=np.inf):
         ca = self.ca
@@ -748,9 +749,9 @@ class _NLP:
         self.ubg.append(val.copy())
 
     def init(self, expr, value):
-        self._pending = getattr(self, "_pending", [])
+        """Initial value of variables (``expr`` is a sub-matrix of variables)."""
         # vec() is column-major: flatten the value the same way
-        self._pending.append((self.ca.vec(self.ca.SX(expr)), np.asarray(value, float).ravel(order="F")))
+        self.pending.append((self.ca.vec(self.ca.SX(expr)), np.asarray(value, float).ravel(order="F")))
 
     def build(self, objective, ipopt_options):
         ca = self.ca
@@ -760,7 +761,7 @@ class _NLP:
         x0 = np.concatenate(self.x0)
         # initial values: each pending expression is a sub-vector of X
         index = {str(self.X[i]): i for i in range(self.X.numel())}
-        for e, val in getattr(self, "_pending", []):
+        for e, val in self.pending:
             for i in range(e.numel()):
                 x0[index[str(e[i])]] = val[i] if val.size > 1 else val[0]
         self.x0v = x0
@@ -784,7 +785,8 @@ class _NLP:
 
         return value, stats
 
-    def groups(self, value=None):
+    def groups(self):
+        """Constraint slacks at the solution by group: {name: (values, wheres)}."""
         out = {}
         for group, where, a, b in self.tags:
             vals, wheres = out.setdefault(group, ([], []))
