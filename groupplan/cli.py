@@ -258,12 +258,6 @@ def cmd_show(args, rep):
     return EXIT_OK
 
 
-def cmd_bench(args, rep):
-    from . import bench
-
-    return bench.main(args.rest)
-
-
 def _tracking_options(p):
     g = p.add_argument_group("tracking")
     g.add_argument("--control-period", type=float, help="seconds between broadcasts (default: the problem's)")
@@ -317,13 +311,17 @@ def build_parser():
     p.add_argument("--no-animation", action="store_true")
     p.set_defaults(run=cmd_show)
 
-    p = sub.add_parser("bench", help="benchmarks: 'law' or 'plan' (see 'groupplan bench --help')", add_help=False)
-    p.add_argument("rest", nargs=argparse.REMAINDER)
-    p.set_defaults(run=cmd_bench)
+    # listed for --help only: main() hands "bench ..." to groupplan.bench before parsing
+    sub.add_parser("bench", help="benchmarks: law, plan, missions, geodesic (see 'groupplan bench --help')")
     return parser
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # the benchmark script has its own options, --help included
+        from . import bench
+
+        return bench.main(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     rep = _Reporter(getattr(args, "quiet", False) or getattr(args, "json", False))
