@@ -11,6 +11,7 @@ from .abstraction import containment_margin as containment_margin
 from .abstraction import containment_rho as containment_rho
 from .abstraction import group_state as group_state
 from .abstraction import jacobian as jacobian
+from .abstraction import mahalanobis as mahalanobis
 from .abstraction import pack as pack
 from .abstraction import unpack as unpack
 from .abstraction import vector_size as vector_size

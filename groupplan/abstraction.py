@@ -26,6 +26,8 @@ __all__ = [
     "pack",
     "unpack",
     "mahalanobis",
+    "normalised_spread",
+    "check_nondegenerate",
     "containment_rho",
     "containment_margin",
     "BOUND_MODES",
@@ -244,15 +246,21 @@ def mahalanobis(q, mu, Sigma):
     return np.einsum("ij,ij->j", z, z)
 
 
-def _normalised_spread(q, abstraction):
-    """The per-robot quantity whose maximum the containment bounds limit.
+def normalised_spread(q, mu, Sigma, abstraction):
+    """The per-robot quantity whose maximum the containment bounds limit, (N,).
 
-    Covariance: ``m_i = d_i^T Sigma^{-1} d_i`` (ellipse); variance: ``|d_i|^2 / sigma`` (circle).
+    Covariance: ``m_i = d_i^T Sigma^{-1} d_i`` (ellipse); variance: ``|d_i|^2 / sigma`` (circle),
+    with ``d_i = q_i - mu``.
     """
-    mu, Sigma, dev = _moments(q)
     if abstraction == "covariance":
         return mahalanobis(q, mu, Sigma)
+    dev = np.asarray(q, dtype=float) - mu
     return np.einsum("ij,ij->i", dev, dev) / np.trace(Sigma)
+
+
+def _normalised_spread(q, abstraction):
+    mu, Sigma, _ = _moments(q)
+    return normalised_spread(q, mu, Sigma, abstraction)
 
 
 def containment_rho(q, abstraction="variance", mode="invariant"):
@@ -300,4 +308,6 @@ def containment_margin(q, rho, abstraction="variance"):
     q = as_positions(q)
     if not rho > 0:
         raise InputError(f"rho must be positive; got {rho!r}")
-    return float(1.0 - np.sqrt(_normalised_spread(q, abstraction).max() / rho))
+    mu, Sigma, _ = _moments(q)
+    check_nondegenerate(mu, Sigma, abstraction)
+    return float(1.0 - np.sqrt(normalised_spread(q, mu, Sigma, abstraction).max() / rho))

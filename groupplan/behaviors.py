@@ -152,6 +152,8 @@ class FunctionReference:
 
     def __init__(self, g_d, g_dot_d, *, d, abstraction):
         check_abstraction(abstraction)
+        if d not in (2, 3):
+            raise InputError(f"d must be 2 or 3; got {d!r}")
         if not (callable(g_d) and callable(g_dot_d)):
             raise InputError("g_d and g_dot_d must be callables of t")
         self._g, self._g_dot = g_d, g_dot_d
@@ -188,6 +190,8 @@ class PiecewiseConstantField:
 
     def __init__(self, times, states, *, d, abstraction):
         check_abstraction(abstraction)
+        if d not in (2, 3):
+            raise InputError(f"d must be 2 or 3; got {d!r}")
         times = np.asarray(times, dtype=float)
         states = np.asarray(states, dtype=float)
         n = vector_size(d, abstraction)

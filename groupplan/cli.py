@@ -1,11 +1,13 @@
 """The command line: ``groupplan plan | track | verify | show | bench`` (also ``python -m groupplan``).
 
 Exit codes: 0 done, 1 a verification check failed, 2 bad input (one clear line, no traceback),
-3 solver failure (the status and the violated constraint named).
+3 solver failure (the status and the violated constraint named), 4 an internal error (a bug: one
+line; ``GROUPPLAN_DEBUG=1`` shows the traceback).
 """
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 import time
@@ -14,7 +16,7 @@ import numpy as np
 
 from .errors import GroupPlanError, InputError, SimulationError, SolverError
 
-EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_SOLVER = 0, 1, 2, 3
+EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_SOLVER, EXIT_INTERNAL = 0, 1, 2, 3, 4
 #: Above this many robots, trajectories are written as NPZ instead of CSV.
 CSV_MAX_ROBOTS = 1000
 
@@ -143,7 +145,8 @@ def _faults(args, n_robots):
     if args.stuck:
         if not 0 <= args.stuck < 1:
             raise InputError(f"--stuck must be a fraction in [0, 1); got {args.stuck}")
-        stuck = tuple(range(0, n_robots, max(1, round(1 / args.stuck))))[: int(args.stuck * n_robots)]
+        count = int(round(args.stuck * n_robots))
+        stuck = tuple(np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist())
     return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, seed=args.seed)
 
 
@@ -327,15 +330,24 @@ def main(argv=None):
     rep = _Reporter(getattr(args, "quiet", False) or getattr(args, "json", False))
     try:
         return args.run(args, rep)
-    except (SolverError, SimulationError) as exc:
+    except (SolverError, SimulationError, np.linalg.LinAlgError) as exc:
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_SOLVER
     except (GroupPlanError, ValueError) as exc:
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except OSError as exc:
+        print(f"groupplan: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt:
         print("groupplan: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - a bug: one line, its own code, the traceback on request
+        if os.environ.get("GROUPPLAN_DEBUG"):
+            raise
+        print(f"groupplan: internal error: {type(exc).__name__}: {exc} (set GROUPPLAN_DEBUG=1 for the traceback, "
+              f"and please report it)", file=sys.stderr)
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

@@ -68,6 +68,8 @@ def paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
     (s1, s2), (_, s3) = np.asarray(Sigma, dtype=float).tolist()
     ds1, ds2, ds3 = np.asarray(Sigma_dot, dtype=float).tolist()
     den = 4.0 * (s1 + s3) * (s1 * s3 - s2 * s2)
+    if not den > 0:
+        raise InputError(f"Sigma must be positive definite for eq. (13); got [[{s1}, {s2}], [{s2}, {s3}]]")
     b11 = (-s2 * s2 + s1 * s3 + s3 * s3) / den  # (14)
     b12 = -2.0 * s2 * s3 / den  # (15)
     b13 = s2 * s2 / den  # (16)
@@ -109,8 +111,10 @@ def law_gain(g, g_dot, d, abstraction, *, method="auto"):
         abstraction; ``"lyapunov"`` the dimension-free form; ``"auto"`` the closed form where
         there is one.
     """
+    from .behaviors import check_group_vector
+
     check_abstraction(abstraction)
-    mu, S = unpack(g, d, abstraction)
+    mu, S = unpack(check_group_vector(g, d, abstraction, "g"), d, abstraction)
     return _gain(mu, S, g_dot, abstraction, method)
 
 
@@ -241,6 +245,7 @@ def group_velocity(q, u, abstraction="covariance"):
     u = np.asarray(u, dtype=float)
     if u.shape != q.shape:
         raise InputError(f"u must have the shape of q, {q.shape}; got {u.shape}")
+    check_finite_positions(u, "u")
     mu, _, dev = _moments(q)
     mu_dot = u.mean(axis=0)
     M = dev.T @ u / q.shape[0]
@@ -253,6 +258,8 @@ def energy_rate(g, g_dot, n_robots, d, abstraction):
     ``N (|mu_dot|^2 + trace(A Sigma A))`` (covariance; Bures-Wasserstein metric) or
     ``N (|mu_dot|^2 + sigma_dot^2 / (4 sigma))`` (variance), DESIGN.md sec. 3.
     """
+    if not (isinstance(n_robots, (int, np.integer)) and n_robots >= 1):
+        raise InputError(f"n_robots must be a whole number >= 1; got {n_robots!r}")
     mu, mu_dot, A = law_gain(g, g_dot, d, abstraction)
     _, S = unpack(g, d, abstraction)
     Sigma = S if abstraction == "covariance" else None

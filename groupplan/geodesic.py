@@ -17,6 +17,7 @@ import numpy as np
 from ._validate import as_positive, check_abstraction
 from .abstraction import pack, unpack, vector_size
 from .behaviors import check_group_vector
+from .errors import InputError
 
 __all__ = ["spd_sqrt", "transport_map", "wasserstein2_squared", "geodesic_energy", "Geodesic"]
 
@@ -65,6 +66,8 @@ class Geodesic:
 
     def __init__(self, g0, g1, T, *, d, abstraction):
         check_abstraction(abstraction)
+        if d not in (2, 3):
+            raise InputError(f"d must be 2 or 3; got {d!r}")
         self.dim, self.abstraction = d, abstraction
         self.g0 = check_group_vector(g0, d, abstraction, "g0")
         self.g1 = check_group_vector(g1, d, abstraction, "g1")
@@ -78,7 +81,7 @@ class Geodesic:
         self.n = vector_size(d, abstraction)
 
     def affine(self, t):
-        s = np.clip(t / self.T, 0.0, 1.0)
+        s = float(np.clip(float(t) / self.T, 0.0, 1.0))
         return (1 - s) * self.mu0 + s * self.mu1, (1 - s) * np.eye(self.dim) + s * self.T_map
 
     def __call__(self, t):
@@ -88,6 +91,7 @@ class Geodesic:
         return pack(mu, M @ self.S0 @ M, "covariance")
 
     def rate(self, t):
+        t = float(t)
         if t < 0 or t >= self.T:
             return np.zeros(self.n)
         _, M = self.affine(t)

@@ -70,10 +70,6 @@ class ConvexPolygon:
             dist = np.minimum(dist, np.linalg.norm(x - a[k] - s[:, None] * e[k], axis=1))
         return np.where(depth > 0, -depth, dist)
 
-    def width(self):
-        """Smallest width of the polygon (rotating calipers: an edge is flush in the narrowest direction)."""
-        return float(np.min(np.max(self.b[:, None] - self.A @ self.vertices.T, axis=1)))
-
     def chebyshev(self):
         """Centre and radius of the largest disc inside the polygon (an LP)."""
         from scipy.optimize import linprog

@@ -225,7 +225,11 @@ def _prepare(problem):
     pairs, floor, l_min = None, np.inf, np.inf
     if c["separation"] is not None:
         pairs, floor, l_min = _closest_pairs(dev, SEPARATION_PAIRS)
-    return _Setup(mu0=mu0, Sigma0=Sigma0, F0=np.linalg.cholesky(Sigma0), rho=problem.rho, hull=hull,
+    if problem.abstraction == "covariance":
+        F0 = np.linalg.cholesky(Sigma0)
+    else:  # eq. (34) only scales: the isotropic root with |dPhi F0|_F^2 = dphi^2 sigma0 (collinear robots allowed)
+        F0 = np.sqrt(np.trace(Sigma0) / 2) * np.eye(2)
+    return _Setup(mu0=mu0, Sigma0=Sigma0, F0=F0, rho=problem.rho, hull=hull,
                   pairs=pairs, pair_floor=floor, l_min=l_min, l_max=l_max, n=q0.shape[0])
 
 
@@ -265,7 +269,7 @@ def _allocate_cells(problem, K, mu0, goal):
     pts = np.array(pts)
     lengths = np.maximum(np.linalg.norm(np.diff(pts, axis=0), axis=1), 1e-9)
     if K < len(cells):
-        raise InputError(f"solver.intervals = {K} is fewer than the {len(cells)} corridor cells; need >= {len(cells)}")
+        raise InputError(f"intervals = {K} is fewer than the {len(cells)} corridor cells; need >= {len(cells)}")
     share = np.maximum(1, np.floor(K * lengths / lengths.sum())).astype(int)
     while share.sum() < K:
         share[np.argmax(K * lengths / lengths.sum() - share)] += 1
@@ -409,9 +413,18 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
     t_build = time.perf_counter()
     setup = _prepare(problem)
     _precheck(problem, setup)
-    K = int(problem.solver["intervals"] if intervals is None else intervals)
-    if K < 1:
-        raise InputError(f"intervals must be >= 1; got {K}")
+    K = problem.solver["intervals"] if intervals is None else intervals
+    if not isinstance(K, (int, np.integer)) or isinstance(K, bool) or K < 1:
+        raise InputError(f"intervals must be a whole number >= 1; got {K!r}")
+    K = int(K)
+    T_fixed = problem.T
+    knots_of = {}
+    for i, wp in enumerate(problem.waypoints):
+        knot = wp["t"] / T_fixed * K
+        if abs(knot - round(knot)) > 1e-9:
+            raise InputError(f"waypoints[{i}].t = {wp['t']} is not a knot for intervals = {K}: it must be a "
+                             f"multiple of T/intervals = {T_fixed / K:.6g}")
+        knots_of[i] = int(round(knot))
     cov = problem.abstraction == "covariance"
     c = problem.constraints
     r_rob = problem.robot_radius
@@ -426,6 +439,19 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
     cells = problem.workspace.free_cells
 
     loud = problem.solver["verbose"] if verbose is None else verbose
+    # non-degeneracy margin: lambda_min(Sigma) >= e (default 1e-4 lambda_min(Sigma0)); under eq. (34)
+    # Sigma = phi^2 Sigma0, so phi >= sqrt(e / lambda_min(Sigma0)) (default: sigma >= 1e-4 sigma0)
+    lam0 = float(np.linalg.eigvalsh(S0)[0])
+    lam_floor = c["min_eigenvalue"] if c["min_eigenvalue"] is not None else 1e-4 * lam0
+    if cov:
+        phi_floor = None
+    elif c["min_eigenvalue"] is None:
+        phi_floor = 1e-2
+    elif lam0 <= 0:
+        raise InfeasibleProblemError("min_eigenvalue: the robots are collinear and eq. (34) keeps them so: "
+                                     "lambda_min(Sigma) stays 0; use the covariance abstraction")
+    else:
+        phi_floor = float(np.sqrt(lam_floor / lam0))
 
     def solve_once(sep_target, t_build):
         nlp = _NLP()
@@ -508,14 +534,13 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
                 require("step", G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0] - 1e-6, ("step map", j))
 
         # non-degeneracy: lambda_min(Sigma) >= e
-        lam_floor = c["min_eigenvalue"] if c["min_eigenvalue"] is not None else 1e-4 * float(np.linalg.eigvalsh(S0)[0])
         for k in range(1, K + 1):
             if cov:
                 Sk = Sigma(k)
                 require("degeneracy", Sk[0, 0] - lam_floor, ("lambda_min", k))
                 require("degeneracy", (Sk[0, 0] - lam_floor) * (Sk[1, 1] - lam_floor) - Sk[0, 1] ** 2, ("lambda_min", k))
-            else:
-                require("degeneracy", P[0, k] - np.sqrt(lam_floor / np.trace(S0) * 2), ("lambda_min", k))
+            else:  # Sigma(t) = phi^2 Sigma0
+                require("degeneracy", P[0, k] - phi_floor, ("lambda_min", k))
 
         # grouping: every pairwise distance <= D (convex: holds between knots)
         if c["grouping"] is not None:
@@ -576,8 +601,8 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
                         (reg.name, k))
 
         state_constraints(K, tgt, "target")
-        for wp in problem.waypoints:
-            state_constraints(wp["knot"], wp, "waypoint")
+        for i, wp in enumerate(problem.waypoints):
+            state_constraints(knots_of[i], wp, "waypoint")
 
         # cost: exact energy, or time (with the energy as a 1e-6 tie-breaker)
         energy = 0
@@ -664,6 +689,14 @@ def plan(problem, *, intervals=None, warm_start="geodesic", verbose=None, raise_
         # separation dips between knots: ask for that much more at the knots and solve again
         sep_target += 2.0 * -dense["min"] + 1e-9 * sep
     result.build_time, result.solve_time = total_build, total_solve
+    if sep is not None and result.success and result.margins["separation (dense grid)"]["min"] < 0:
+        result.status = "inaccurate"
+        dense = result.margins["separation (dense grid)"]
+        message = (f"separation between knots could not be certified after {attempt + 1} solves: the closest pair "
+                   f"comes {-dense['min']:.3g} closer than {sep} at {dense['where']}; use more intervals")
+        if raise_on_failure:
+            raise SolverError(message)
+        warnings.warn(message, stacklevel=2)
     if result.status == "inaccurate":
         warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
                       f"margins are in plan.margins", stacklevel=2)

@@ -167,9 +167,9 @@ def problem_from_dict(data, *, source="<dict>"):
     # ---- robots
     rob = data["robots"]
     if "positions" in rob:
-        q0 = np.asarray(rob["positions"], dtype=float)
         if len({len(p) for p in rob["positions"]}) != 1:
             fail("robots.positions", "every position must have the same number of coordinates")
+        q0 = np.asarray(rob["positions"], dtype=float)
     elif "grid" in rob:
         gcfg = rob["grid"]
         nx, ny = gcfg["shape"]
@@ -264,10 +264,9 @@ def problem_from_dict(data, *, source="<dict>"):
             fail(f"waypoints[{k}]", "waypoints need a fixed horizon T")
         if not wp["t"] < T:
             fail(f"waypoints[{k}].t", f"must lie inside (0, T = {T}); got {wp['t']}")
-        knot = wp["t"] / T * solver["intervals"]
+        knot = wp["t"] / T * solver["intervals"]  # checked again in plan() when intervals is overridden
         if abs(knot - round(knot)) > 1e-9:
             fail(f"waypoints[{k}].t", f"must fall on a knot: a multiple of T/intervals = {T / solver['intervals']:.6g}; got {wp['t']}")
-        wp["knot"] = int(round(knot))
         waypoints.append(wp)
 
     constraints = {"bound": "invariant", "grouping": None, "separation": None, "min_eigenvalue": None,

@@ -29,9 +29,10 @@ import numpy as np
 from ._validate import as_positions, as_positive, check_choice
 from .abstraction import (
     BOUND_MODES,
-    DEGENERACY_TOLERANCE,
     _moments,
+    check_nondegenerate,
     containment_rho,
+    normalised_spread,
     pack,
     unpack,
     vector_size,
@@ -168,8 +169,17 @@ def _check_faults(faults, n_robots, d):
         raise InputError(f"faults.delay must be a whole number of control periods >= 0; got {faults.delay!r}")
     as_positive(faults.initial_scale, "faults.initial_scale")
 
+    if not isinstance(faults.seed, (int, np.integer)) or isinstance(faults.seed, bool):
+        raise InputError(f"faults.seed must be a whole number; got {faults.seed!r}")
+    for name in ("stuck", "dropouts"):
+        if not isinstance(getattr(faults, name), (list, tuple, range, np.ndarray)):
+            raise InputError(f"faults.{name} must be a sequence; got {getattr(faults, name)!r}")
+
     def robots(ids, what):
-        ids = np.asarray(ids, dtype=int).ravel() if len(ids) else np.zeros(0, int)
+        arr = np.asarray(ids)
+        if arr.size and (arr.dtype.kind not in "iu" or arr.ndim != 1):
+            raise InputError(f"{what} must be a sequence of robot indices (whole numbers); got {ids!r}")
+        ids = arr.astype(int) if arr.size else np.zeros(0, int)
         if ids.size and (ids.min() < 0 or ids.max() >= n_robots):
             raise InputError(f"{what} must be robot indices in [0, {n_robots - 1}]; got {ids.tolist()}")
         return ids
@@ -217,15 +227,6 @@ def _power(P, r, mean, scatter, count):
     """``sum_i |q_i P + r|^2`` over robots with the given mean, scatter ``sum e_i e_i^T`` and count."""
     v = mean @ P + r
     return float(np.trace(P.T @ scatter @ P) + count * (v @ v))
-
-
-def _spread(q, mu, Sigma, abstraction):
-    dev = q - mu
-    if abstraction == "variance":
-        return np.einsum("ij,ij->i", dev, dev) / np.trace(Sigma)
-    L = np.linalg.cholesky(Sigma)
-    z = np.linalg.solve(L, dev.T)
-    return np.einsum("ij,ij->j", z, z)
 
 
 def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator="rk4", faults=None,
@@ -355,15 +356,14 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
         mu, Sigma, _ = _moments(qa)
         if not (np.isfinite(mu).all() and np.isfinite(Sigma).all()) or np.trace(Sigma) > 1e30:
             raise SimulationError(f"t = {t:.6g}: robot positions blew up (non-finite or > 1e15) {where}")
-        lam = np.linalg.eigvalsh(Sigma)
-        if not lam[0] > DEGENERACY_TOLERANCE * lam.sum():
-            raise SimulationError(
-                f"t = {t:.6g}: degenerate configuration {where}: lambda_min(Sigma)/trace(Sigma) = "
-                f"{lam[0] / lam.sum():.3g} (robots collinear or coincident)")
+        try:
+            check_nondegenerate(mu, Sigma, abstraction, name="the robots' configuration")
+        except DegenerateConfigurationError as exc:
+            raise SimulationError(f"t = {t:.6g}: degenerate configuration {where}: {exc}") from exc
         return qa, mu, Sigma
 
     def measure_margin(t, qa, mu, Sigma):
-        m = _spread(qa, mu, Sigma, abstraction)
+        m = normalised_spread(qa, mu, Sigma, abstraction)
         r = rho if bound == "invariant" else float(qa.shape[0] - (bound == "worst_case"))
         val = 1.0 - np.sqrt(m.max() / r)
         if not np.isfinite(val):

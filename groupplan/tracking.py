@@ -89,6 +89,12 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
     if plan.abstraction != problem.abstraction or plan.n_robots != problem.n_robots:
         raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction!r}; the problem has "
                          f"{problem.n_robots}, {problem.abstraction!r}")
+    mu0, Sigma0 = problem.q0.mean(axis=0), np.cov(problem.q0.T, bias=True)
+    scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
+    if not (np.allclose(plan.mu[0], mu0, atol=1e-9 * scale) and np.allclose(plan.Sigma0, Sigma0, atol=1e-9 * scale)):
+        raise InputError(f"plan starts at mu = {np.round(plan.mu[0], 6).tolist()}, but the problem's robots are at "
+                         f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for "
+                         f"another configuration")
     cfg = problem.tracking
     Tc = float(control_period if control_period is not None else cfg["control_period"])
     step = dt if dt is not None else (cfg["dt"] if cfg["dt"] is not None else Tc / 4)

@@ -28,7 +28,7 @@ import numpy as np
 from .abstraction import group_state, jacobian
 from .control import decoupled_velocity, qp_velocity, robot_energy, robot_velocity
 
-__all__ = ["Check", "VerificationReport", "verify", "full_state_optimum"]
+__all__ = ["Check", "VerificationReport", "verify", "full_state_optimum", "moment_preserving_move"]
 
 #: Largest N for which the QP runs on the whole group; above, on a seeded sample of this many.
 QP_MAX_ROBOTS = 2000
@@ -97,6 +97,21 @@ def _configurations(problem, plan, run, n_samples):
         if sim.positions.shape[1] >= problem.dim + 1:
             for k in np.unique(np.linspace(0, sim.g_dot_cmd.shape[0] - 1, n_samples).astype(int)):
                 out.append((f"run t = {sim.t[k]:.3g}", sim.positions[k], sim.g_dot_cmd[k]))
+    return out
+
+
+def moment_preserving_move(q, movers, rng):
+    """Move the robots ``movers`` by X -> R X with R orthogonal and R 1 = 1, which keeps their sum
+    and their second moments, hence g, unchanged (up to rounding); a test of decoupling."""
+    q = np.asarray(q, dtype=float)
+    m = len(movers)
+    ones = np.ones(m) / np.sqrt(m)
+    Q, _ = np.linalg.qr(np.column_stack([ones, rng.normal(size=(m, m - 1))]))
+    Q[:, 0] = ones
+    block = np.eye(m)
+    block[1:, 1:] = np.linalg.qr(rng.normal(size=(m - 1, m - 1)))[0]
+    out = q.copy()
+    out[movers] = Q @ block @ Q.T @ q[movers]
     return out
 
 
@@ -173,15 +188,23 @@ def verify(problem, plan, run=None, *, samples=8, full_state=True, qp_tolerance=
                         {"smallest_excess_ratio": smallest_excess}))
 
     say("decoupling")
-    worst_dec = 0.0
+    worst_dec = worst_move = 0.0
     for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
         g = group_state(q, ab).vector
         u = decoupled_velocity(q, g_dot, ab)
+        scale = max(np.abs(u).max(), 1e-300)
         rows = np.unique(np.linspace(0, q.shape[0] - 1, min(q.shape[0], 100)).astype(int))
         per = np.array([robot_velocity(q[i], g, g_dot, ab) for i in rows])
-        worst_dec = max(worst_dec, float(np.abs(per - u[rows]).max() / max(np.abs(u).max(), 1e-300)))
-    checks.append(Check("decoupling", worst_dec, 1e-12, worst_dec <= 1e-12,
-                        "each robot's law from (q_i, g, g_dot) alone vs the vectorised law"))
+        worst_dec = max(worst_dec, float(np.abs(per - u[rows]).max() / scale))
+        if q.shape[0] >= 4:
+            # move every other robot without changing g: robot 0's velocity must not change
+            moved = moment_preserving_move(q, np.arange(1, q.shape[0]), rng)
+            worst_move = max(worst_move, float(np.abs(decoupled_velocity(moved, g_dot, ab)[0] - u[0]).max() / scale))
+    worst = max(worst_dec, worst_move)
+    checks.append(Check("decoupling", worst, 1e-9, worst <= 1e-9,
+                        f"robot 0's velocity after the others moved with g fixed: {worst_move:.1e}; each robot's law "
+                        f"from (q_i, g, g_dot) alone vs the vectorised law: {worst_dec:.1e}",
+                        {"others_moved": worst_move, "per_robot": worst_dec}))
 
     if full_state and problem.n_robots <= FULL_STATE_MAX_ROBOTS and "mu" in problem.target and problem.T is not None:
         checks.extend(_full_state_checks(problem, plan, say))
@@ -217,7 +240,10 @@ def _full_state_checks(problem, plan, say):
     t0 = time.perf_counter()
     group_free = plan_mission(free_problem, raise_on_failure=False)
     t_group = time.perf_counter() - t0
-    full_free = full_state_optimum(problem, K, constrained=False)
+    dev0 = problem.q0 - problem.q0.mean(axis=0)
+    # start the free problem from the mission's (constrained) group plan: feasible, and not the answer
+    start = np.array([plan.mu[k] + dev0 @ plan.Phi[k].T for k in range(K + 1)])
+    full_free = full_state_optimum(problem, K, constrained=False, warm_start=start)
     rel_w2 = abs(full_free["energy"] - w2) / w2
     rel_group = abs(group_free.energy - full_free["energy"]) / full_free["energy"]
     worst = max(rel_w2, rel_group)
@@ -228,18 +254,21 @@ def _full_state_checks(problem, plan, say):
                   "full_state_solve_time": full_free["solve_time"], "group_solve_time": t_group})]
     if problem.workspace.cells or problem.workspace.discs or problem.workspace.polygons or problem.constraints["separation"]:
         say("full-state optimum, with the mission's constraints")
+        # started from the free-space optimum (straight lines, independent of the group plan); the group
+        # plan is feasible for this problem, so a global optimum has ratio >= 1; IPOPT is local
         full_con = full_state_optimum(problem, K, constrained=True, cells=plan.cells)
         ratio = plan.energy / full_con["energy"]
         out.append(Check("full_state_constrained", ratio, 1.0, ratio >= 1 - 1e-6 and full_con["success"],
                          f"price of the abstraction: group {plan.energy:.4f} / full-state {full_con['energy']:.4f} "
-                         f"(>= 1); solve {full_con['solve_time']:.2f} s (full state) vs {plan.solve_time:.2f} s (group)",
+                         f"(>= 1; full state started from free-space straight lines); solve "
+                         f"{full_con['solve_time']:.2f} s (full state) vs {plan.solve_time:.2f} s (group)",
                          {"full_state_energy": full_con["energy"], "group_energy": plan.energy,
                           "full_state_solve_time": full_con["solve_time"], "group_solve_time": plan.solve_time,
                           "full_state_status": full_con["status"]}))
     return out
 
 
-def full_state_optimum(problem, K, *, constrained=False, cells=None):
+def full_state_optimum(problem, K, *, constrained=False, cells=None, warm_start=None):
     """Minimum total energy over all N*d robot coordinates (no abstraction), CasADi + IPOPT.
 
     Every robot moves with a constant velocity on each of K intervals (straight lines: for a
@@ -247,8 +276,12 @@ def full_state_optimum(problem, K, *, constrained=False, cells=None):
     knots); the final positions must have the target mean and covariance (or variance). With
     ``constrained``, each robot's disc stays in the interval's corridor cell (``cells``, as the
     group plan assigned them) at both knots, hence throughout, and clear of every obstacle
-    through a separating direction per robot, interval and obstacle; pairwise separation is
-    imposed at the knots.
+    through a separating direction per robot, interval and obstacle; the waypoints' group states,
+    the speed limit and the grouping bound hold per robot; pairwise separation is imposed at the
+    knots.
+
+    ``warm_start`` is (K + 1, N, 2) positions; by default the free-space optimum (every robot on a
+    straight line to ``mu1 + T_map d_i(0)``, DESIGN.md sec. 4).
 
     Returns
     -------
@@ -270,22 +303,28 @@ def full_state_optimum(problem, K, *, constrained=False, cells=None):
     for j in range(K):
         d = Q[:, j + 1] - Q[:, j]
         energy += ca.sumsqr(d) / h
-    qK = ca.reshape(Q[:, K], 2, N)  # column i is robot i
-    mu = ca.sum2(qK) / N
-    dev = qK - ca.repmat(mu, 1, N)
-    S = dev @ dev.T / N
-    g += [mu - tgt["mu"]]
-    lbg += [0, 0]
-    ubg += [0, 0]
-    if problem.abstraction == "variance":
-        g += [S[0, 0] + S[1, 1] - tgt["sigma"]]
-        lbg += [0]
-        ubg += [0]
-    else:
-        St = tgt["Sigma"]
-        g += [ca.vertcat(S[0, 0] - St[0, 0], S[0, 1] - St[0, 1], S[1, 1] - St[1, 1])]
-        lbg += [0, 0, 0]
-        ubg += [0, 0, 0]
+    def group_equal(k, entry):
+        """The group state of the robots at knot k equals the entry's mu / sigma / Sigma."""
+        Pk = ca.reshape(Q[:, k], 2, N)
+        m = ca.sum2(Pk) / N
+        dv = Pk - ca.repmat(m, 1, N)
+        Sk = dv @ dv.T / N
+        rows, vals = [], []
+        if "mu" in entry:
+            rows.append(m)
+            vals += list(entry["mu"])
+        if "sigma" in entry:
+            rows.append(Sk[0, 0] + Sk[1, 1])
+            vals.append(entry["sigma"])
+        if "Sigma" in entry:
+            rows.append(ca.vertcat(Sk[0, 0], Sk[0, 1], Sk[1, 1]))
+            vals += [entry["Sigma"][0, 0], entry["Sigma"][0, 1], entry["Sigma"][1, 1]]
+        if rows:
+            g.append(ca.vertcat(*rows))
+            lbg.extend(vals)
+            ubg.extend(vals)
+
+    group_equal(K, tgt)
     extra_x, extra_x0 = [], []
     r = problem.robot_radius
     if constrained:
@@ -321,6 +360,23 @@ def full_state_optimum(problem, K, *, constrained=False, cells=None):
                             ubg += [np.inf] * len(obs.vertices)
             # warm start: point each robot's direction at the obstacle
             extra_x0.append(np.tile(np.arctan2(centre[1] - q0[:, 1], centre[0] - q0[:, 0]), K))
+        for wp in problem.waypoints:
+            group_equal(int(round(wp["t"] / T * K)), wp)
+        vmax = problem.constraints["max_speed"]
+        if vmax is not None:
+            for j in range(K):
+                step = ca.reshape(Q[:, j + 1] - Q[:, j], 2, N)
+                g += [(vmax * h) ** 2 - ca.sum1(step**2).T]
+                lbg += [0] * N
+                ubg += [np.inf] * N
+        grouping = problem.constraints["grouping"]
+        if grouping is not None:
+            ia, ib = np.triu_indices(N, 1)
+            for k in range(1, K + 1):
+                P = ca.reshape(Q[:, k], 2, N)
+                g += [grouping**2 - ca.sum1((P[:, ia.tolist()] - P[:, ib.tolist()]) ** 2).T]
+                lbg += [0] * len(ia)
+                ubg += [np.inf] * len(ia)
         sep = problem.constraints["separation"]
         if sep is not None:
             ia, ib = np.triu_indices(N, 1)
@@ -331,15 +387,16 @@ def full_state_optimum(problem, K, *, constrained=False, cells=None):
                 lbg += [0] * len(ia)
                 ubg += [np.inf] * len(ia)
     X = ca.vertcat(ca.vec(x), *extra_x)
-    # warm start: the group plan's affine motion (feasible for the group's constraints)
-    from .planner import plan as plan_mission
+    if warm_start is None:
+        from .geodesic import Geodesic
 
-    try:
-        gp_plan = plan_mission(problem, intervals=K, raise_on_failure=False)
+        geo = Geodesic(problem.g0, _target_vector(problem), T, d=2, abstraction=problem.abstraction)
         dev0 = q0 - q0.mean(axis=0)
-        x0 = np.concatenate([(gp_plan.mu[k] + dev0 @ gp_plan.Phi[k].T).ravel() for k in range(1, K + 1)])
-    except Exception:  # noqa: BLE001 - any failure of the warm start falls back to standing still
-        x0 = np.tile(q0.ravel(), K)
+        warm_start = np.array([geo.affine(t)[0] + dev0 @ geo.affine(t)[1].T for t in np.linspace(0, T, K + 1)])
+    warm_start = np.asarray(warm_start, dtype=float)
+    if warm_start.shape != (K + 1, N, 2):
+        raise ValueError(f"warm_start must have shape ({K + 1}, {N}, 2); got {warm_start.shape}")
+    x0 = warm_start[1:].reshape(-1)  # knots 1..K, each robot's (x, y) in turn: the order of vec(x)
     x0 = np.concatenate([x0, *extra_x0]) if extra_x0 else x0
     solver = ca.nlpsol("full_state", "ipopt", {"x": X, "f": energy, "g": ca.vertcat(*g)},
                        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12,

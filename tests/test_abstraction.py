@@ -132,7 +132,28 @@ def test_bad_arguments_raise(paper_q0):
         gp.containment_rho(paper_q0, "variance", "tight")
     with pytest.raises(gp.InputError, match="gs must be a GroupState"):
         gp.robot_energy(paper_q0, np.zeros(5))
-    with pytest.raises(gp.InputError, match="sigma in g must be positive"):
+    with pytest.raises(gp.InputError, match="g: sigma must be positive; got -1.0"):
         gp.robot_velocity([0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0], "variance")
     with pytest.raises(gp.InputError, match="solver must be one of"):
         gp.qp_velocity(paper_q0, np.zeros(5), solver="GUROBI")
+
+
+def test_more_bad_arguments_raise(paper_q0):
+    with pytest.raises(gp.InputError, match="g: Sigma must be positive definite"):
+        gp.law_gain([0, 0, 1, 2, 1], np.zeros(5), 2, "covariance")
+    with pytest.raises(gp.InputError, match="g: Sigma must be positive definite"):
+        gp.decoupled_velocity(paper_q0, np.zeros(5), g=[0, 0, -1, 0, 1])
+    with pytest.raises(gp.InputError, match="Sigma must be positive definite for eq. \\(13\\)"):
+        gp.paper_gain_2d(np.array([[1.0, 1.0], [1.0, 1.0]]), [1, 0, 0])
+    with pytest.raises(gp.DegenerateConfigurationError):
+        gp.containment_margin([[0, 0], [1, 1], [2, 2], [3, 3]], 3.0, "covariance")
+    with pytest.raises(gp.InputError, match="n_robots must be a whole number"):
+        gp.energy_rate([0, 0, 1], [1, 0, 0], -5, 2, "variance")
+    with pytest.raises(gp.InputError, match="u must be finite"):
+        gp.group_velocity(paper_q0, np.full((10, 2), np.nan))
+    with pytest.raises(gp.InputError, match="d must be 2 or 3"):
+        gp.FunctionReference(lambda t: 0, lambda t: 0, d=7, abstraction="variance")
+    with pytest.raises(gp.InputError, match="faults.stuck must be a sequence"):
+        gp.simulate(paper_q0, gp.Track(gp.PiecewiseConstantField([0, 1], [[5.1, 5.7, 7.3], [6, 6, 7]], d=2,
+                                                                  abstraction="variance")), 1.0,
+                    faults=gp.Faults(stuck=3))

@@ -83,3 +83,18 @@ def test_verify_command_exit_status(planned):
     res = run("verify", PAPER, "--plan", out, "--json", "--no-full-state")
     assert res.returncode == 0, res.stderr
     assert set(json.loads(res.stdout)) == {"qp_vs_closed_form", "null_space", "decoupling", "safety"}
+
+
+def test_failed_check_exit_1(tmp_path):
+    """30 % of the robots stuck: the others cannot realise the plan, and the safety check (energy
+    realised/planned within 1 %) fails: exit 1, with the table saying which check."""
+    res = run("plan", PAPER, "--out", tmp_path, "--stuck", "0.3", "--no-figures", "--quiet")
+    assert res.returncode == 1
+    assert "FAIL" in res.stdout and "safety" in res.stdout
+
+
+def test_unwritable_output_is_bad_input(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    res = run("plan", PAPER, "--out", blocker / "out", "--quiet")
+    assert res.returncode == 2 and "Traceback" not in res.stderr

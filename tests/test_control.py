@@ -9,6 +9,7 @@ import scipy.linalg
 from scipy.integrate import solve_ivp
 
 import groupplan as gp
+from groupplan.verify import moment_preserving_move
 from conftest import random_configuration, rel
 
 CASES = [
@@ -97,21 +98,6 @@ def test_closed_form_gain_equals_scipy_lyapunov(corr):
     assert rel(gp.lyapunov_gain(Sigma, Sd), A_ref) <= 1e-12
 
 
-def _moment_preserving_shuffle(q, movers, rng):
-    """Move robots ``movers`` by X -> R X, R orthogonal with R 1 = 1: first and second moments,
-    hence g, are unchanged exactly (up to rounding)."""
-    m = len(movers)
-    ones = np.ones(m) / np.sqrt(m)
-    Q, _ = np.linalg.qr(np.column_stack([ones, rng.normal(size=(m, m - 1))]))
-    Q[:, 0] = ones  # first column spans 1
-    block = np.eye(m)
-    block[1:, 1:] = np.linalg.qr(rng.normal(size=(m - 1, m - 1)))[0]
-    R = Q @ block @ Q.T
-    q2 = q.copy()
-    q2[movers] = R @ q[movers]
-    return q2
-
-
 @pytest.mark.parametrize("abstraction, d", CASES)
 def test_decoupling(abstraction, d):
     """Moving the other robots without changing g leaves robot i's velocity unchanged, and each
@@ -120,7 +106,7 @@ def test_decoupling(abstraction, d):
     q = random_configuration(rng, 12, d)
     g_dot = rng.normal(size=gp.vector_size(d, abstraction))
     i = 0
-    q2 = _moment_preserving_shuffle(q, np.arange(1, 12), rng)
+    q2 = moment_preserving_move(q, np.arange(1, 12), rng)
     g, g2 = gp.group_state(q, abstraction).vector, gp.group_state(q2, abstraction).vector
     assert np.allclose(g, g2, rtol=1e-12, atol=1e-12)
     assert np.linalg.norm(q2[1:] - q[1:]) > 1.0  # the others really moved
@@ -204,10 +190,10 @@ def test_mahalanobis_invariance_under_eq13(paper_q0):
         return gp.decoupled_velocity(q, np.r_[mu_dot, dS[0, 0], dS[0, 1], dS[1, 1]])
 
     traj = _integrate(q0, rhs, 3.0)
-    m0 = gp.abstraction.mahalanobis(q0, q0.mean(0), gp.group_state(q0).Sigma)
+    m0 = gp.mahalanobis(q0, q0.mean(0), gp.group_state(q0).Sigma)
     for k, q in enumerate(traj[1:], start=1):
         gs = gp.group_state(q)
-        assert np.max(np.abs(gp.abstraction.mahalanobis(q, gs.mu, gs.Sigma) - m0)) <= 1e-9
+        assert np.max(np.abs(gp.mahalanobis(q, gs.mu, gs.Sigma) - m0)) <= 1e-9
         # open-loop g_dot is realised exactly: Sigma follows the reference
         assert np.allclose(gs.Sigma, _rotating_ellipse(3.0 * k / 20)[0], atol=1e-9)
     # and the shape really changed (so the invariance is not trivial)

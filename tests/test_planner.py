@@ -47,14 +47,54 @@ def test_free_space_reproduces_the_geodesic(abstraction):
 
 
 def test_geodesic_energy_is_the_full_state_minimum():
-    """Every robot on a straight line at constant speed: sum over robots of |q_i(T) - q_i(0)|^2 / T
-    equals N W2^2 / T, and the tracked run realises it."""
+    """DESIGN.md sec. 4: the minimum over *all* robot motions (IPOPT over the 2N coordinates, from
+    robots standing still) equals N W2^2 / T and the group plan's energy; the tracked run spends it."""
     problem = free_space("covariance", K=4)
     plan = gp.plan(problem)
+    g1 = gp.pack(problem.target["mu"], problem.target["Sigma"], "covariance")
+    still = np.repeat(PAPER_Q0[None], 5, axis=0)
+    full = gp.full_state_optimum(problem, 4, warm_start=still)
+    exact = gp.geodesic_energy(problem.g0, g1, 2.0, 10, 2, "covariance")
+    assert full["success"]
+    assert full["energy"] == pytest.approx(exact, rel=1e-8)
+    assert plan.energy == pytest.approx(exact, rel=1e-8)
+    assert gp.track(problem, plan).energy == pytest.approx(exact, rel=1e-8)
+
+
+def test_waypoints_follow_an_intervals_override():
+    """A waypoint at t = 3 of a 6 s mission sits on knot 30 of 60 and knot 60 of 120; with 20
+    intervals t = 3 is knot 10; with 25 it is no knot at all, which is an input error."""
+    problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
+    with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t = 3\.0 is not a knot for intervals = 25"):
+        gp.plan(problem, intervals=25)
+    with pytest.raises(gp.InputError, match="intervals must be a whole number"):
+        gp.plan(problem, intervals=2.7)
+    plan = gp.plan(problem, intervals=120)
+    assert np.allclose(plan(3.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
+
+
+def test_variance_abstraction_plans_and_tracks_collinear_robots():
+    """Eq. (34) is defined for collinear robots (only coincident ones are degenerate): a line of
+    robots is planned and tracked under the variance abstraction, and the covariance one refuses it."""
+    line = np.column_stack([np.arange(6.0), 0.5 * np.arange(6.0)]).tolist()
+    data = {"abstraction": "variance", "robots": {"positions": line}, "horizon": {"T": 1.0},
+            "target": {"mu": [10.0, 0.0], "sigma": 1.0}, "workspace": {"bounds": [[-10.0, 20.0], [-10.0, 10.0]]},
+            "solver": {"intervals": 5}}
+    problem = gp.problem_from_dict(data)
+    plan = gp.plan(problem)
     run = gp.track(problem, plan)
-    straight = np.sum((run.simulation.q_final - PAPER_Q0) ** 2) / 2.0
-    assert run.energy == pytest.approx(straight, rel=1e-9)
-    assert run.energy == pytest.approx(plan.energy, rel=1e-9)
+    assert np.allclose(run.simulation.g[-1], [10.0, 0.0, 1.0], atol=1e-9)
+    assert run.energy == pytest.approx(gp.geodesic_energy(problem.g0, [10, 0, 1], 1.0, 6, 2, "variance"), rel=1e-8)
+    with pytest.raises(gp.ProblemFileError, match="lambda_min"):
+        gp.problem_from_dict({**data, "abstraction": "covariance", "target": {"mu": [10, 0], "Sigma": [[1, 0], [0, 1]]}})
+
+
+def test_track_rejects_a_plan_for_other_robots():
+    problem = free_space("variance", K=5)
+    plan = gp.plan(problem)
+    other = problem.replace(q0=problem.q0 + 1.0)
+    with pytest.raises(gp.InputError, match="the plan was made for another configuration"):
+        gp.track(other, plan)
 
 
 def test_rate_is_the_derivative_of_the_plan():
@@ -112,7 +152,7 @@ PAPER_FIELDS_ENERGY = 865.0968476  # the two constant fields of sec. 4.1, in clo
 
 def test_paper_tunnel_mission():
     """Sec. 4.1's robots and tunnel, planned optimally: cheaper than the paper's hand-made fields
-    (865.1) and dearer than free space (N W2^2 / T = 674.1, the tunnel costs the difference)."""
+    (865.1) and dearer than free space (N W2^2 / T = 673.9, the tunnel costs the difference)."""
     problem, plan, run = _tracked("paper_tunnel")
     free = gp.geodesic_energy(problem.g0, [15, 0, 0.4], 2.0, 10, 2, "variance")
     assert free < plan.energy < PAPER_FIELDS_ENERGY
