@@ -22,6 +22,13 @@ def check_abstraction(abstraction):
     return check_choice(abstraction, ABSTRACTIONS, "abstraction")
 
 
+def check_space(d, abstraction):
+    """A valid (d, abstraction) pair: d = 2 or 3, a known abstraction."""
+    check_abstraction(abstraction)
+    if isinstance(d, bool) or d not in (2, 3):
+        raise InputError(f"d must be 2 or 3; got {d!r}")
+
+
 def as_positions(q, name="q", *, min_robots=None, check_finite=True):
     """Robot positions as a float (N, d) array, d in {2, 3}, finite, N >= d + 1.
 

@@ -9,7 +9,7 @@ the paper's hand-made field of sec. 4.1, and a planned :class:`~groupplan.planne
 
 import numpy as np
 
-from ._validate import as_vector, check_abstraction
+from ._validate import as_vector, check_abstraction, check_space
 from .abstraction import unpack, vector_size
 from .errors import InputError
 
@@ -53,9 +53,7 @@ class Gains:
     """
 
     def __init__(self, K_mu, k_sigma, *, d, abstraction):
-        check_abstraction(abstraction)
-        if d not in (2, 3):
-            raise InputError(f"d must be 2 or 3; got {d!r}")
+        check_space(d, abstraction)
         K = np.asarray(K_mu, dtype=float)
         if K.ndim == 0:
             K = float(K) * np.eye(d)
@@ -151,9 +149,7 @@ class FunctionReference:
     """
 
     def __init__(self, g_d, g_dot_d, *, d, abstraction):
-        check_abstraction(abstraction)
-        if d not in (2, 3):
-            raise InputError(f"d must be 2 or 3; got {d!r}")
+        check_space(d, abstraction)
         if not (callable(g_d) and callable(g_dot_d)):
             raise InputError("g_d and g_dot_d must be callables of t")
         self._g, self._g_dot = g_d, g_dot_d
@@ -189,9 +185,7 @@ class PiecewiseConstantField:
     """
 
     def __init__(self, times, states, *, d, abstraction):
-        check_abstraction(abstraction)
-        if d not in (2, 3):
-            raise InputError(f"d must be 2 or 3; got {d!r}")
+        check_space(d, abstraction)
         times = np.asarray(times, dtype=float)
         states = np.asarray(states, dtype=float)
         n = vector_size(d, abstraction)

@@ -14,10 +14,9 @@ scale about the moving mean.
 
 import numpy as np
 
-from ._validate import as_positive, check_abstraction
+from ._validate import as_positive, check_abstraction, check_space
 from .abstraction import pack, unpack, vector_size
 from .behaviors import check_group_vector
-from .errors import InputError
 
 __all__ = ["spd_sqrt", "transport_map", "wasserstein2_squared", "geodesic_energy", "Geodesic"]
 
@@ -65,9 +64,7 @@ class Geodesic:
     """
 
     def __init__(self, g0, g1, T, *, d, abstraction):
-        check_abstraction(abstraction)
-        if d not in (2, 3):
-            raise InputError(f"d must be 2 or 3; got {d!r}")
+        check_space(d, abstraction)
         self.dim, self.abstraction = d, abstraction
         self.g0 = check_group_vector(g0, d, abstraction, "g0")
         self.g1 = check_group_vector(g1, d, abstraction, "g1")

@@ -247,7 +247,7 @@ def test_bad_settings_raise():
 
 
 def test_large_n_records_a_subset():
-    """N = 20 000: 1000 robots recorded by default, all rows of one array (no per-robot loop);
+    """N = 20 000: 1000 robots recorded by default and a speed maximum for every robot;
     containment margin of the invariant bound stays at 0 (the outermost robot on the ellipse)."""
     rng = np.random.default_rng(9)
     q0 = random_configuration(rng, 20_000, 2, correlation=0.8)
