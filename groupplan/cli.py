@@ -147,7 +147,17 @@ def _faults(args, n_robots):
             raise InputError(f"--stuck must be a fraction in [0, 1); got {args.stuck}")
         count = int(round(args.stuck * n_robots))
         stuck = tuple(np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist())
-    return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, seed=args.seed)
+    dropouts = ()
+    for spec in args.dropout or ():
+        try:
+            when, frac = (float(x) for x in spec.split(":"))
+        except ValueError as exc:
+            raise InputError(f"--dropout must be TIME:FRACTION (for example 1.0:0.2); got {spec!r}") from exc
+        if not 0 < frac < 1:
+            raise InputError(f"--dropout fraction must lie in (0, 1); got {frac}")
+        count = int(round(frac * n_robots))
+        dropouts += ((when, np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist()),)
+    return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, dropouts=dropouts, seed=args.seed)
 
 
 def _track(problem, plan, args, rep):
@@ -161,7 +171,8 @@ def _track(problem, plan, args, rep):
                       args.k_sigma if args.k_sigma is not None else cfg["k_sigma"], d=2, abstraction=problem.abstraction)
     t0 = time.perf_counter()
     run = track(problem, plan, control_period=args.control_period, dt=args.dt, gains=gains,
-                faults=_faults(args, problem.n_robots), hold=args.hold, progress=rep.fraction("tracking"))
+                faults=_faults(args, problem.n_robots), hold=args.hold, integrator=args.integrator,
+                progress=rep.fraction("tracking"))
     rep.say(f"tracked {problem.n_robots} robots in {time.perf_counter() - t0:.1f} s: energy {run.energy:.6g} "
             f"({run.energy_ratio:.6f} of the plan), worst clearance {run.min_clearance:.4g}, "
             f"robots ever outside {run.robots_outside}")
@@ -271,6 +282,9 @@ def _tracking_options(p):
     g.add_argument("--noise", type=float, default=0.0, help="std of noise on the broadcast g")
     g.add_argument("--delay", type=int, default=0, help="broadcast delay in control periods")
     g.add_argument("--stuck", type=float, default=0.0, help="fraction of robots that ignore commands")
+    g.add_argument("--dropout", action="append", metavar="TIME:FRACTION",
+                   help="a fraction of the robots leaves at TIME (repeatable)")
+    g.add_argument("--integrator", choices=["rk4", "euler"], default="rk4", help="the robots' integrator")
     g.add_argument("--seed", type=int, default=0, help="seed of the noise")
 
 

@@ -48,6 +48,12 @@ def test_track_and_show_reuse_the_saved_plan(planned, tmp_path):
     res = run("track", PAPER, "--plan", out, "--out", tmp_path, "--K-mu", "4", "--no-animation", "--json")
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["energy_ratio"] == pytest.approx(1.0, abs=1e-6)
+    # Euler with the same (velocity-holding) robots is exact too: robots move on straight lines
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "euler", "--integrator", "euler",
+              "--no-figures", "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["energy_ratio"] == pytest.approx(1.0, abs=1e-6)
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "drop", "--dropout", "1.0:half", "--no-figures")
+    assert res.returncode == 2 and "--dropout must be TIME:FRACTION" in res.stderr
     res = run("show", tmp_path, "--problem", PAPER, "--no-animation")
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "snapshots.png").exists()

@@ -236,3 +236,21 @@ def test_plan_round_trips_through_json():
     again = gp.Plan.from_dict(plan.to_dict())
     for t in (0.0, 0.3, 1.7, 2.0):
         assert np.allclose(again(t), plan(t)) and np.allclose(again.rate(t), plan.rate(t))
+
+
+def test_target_region_and_worst_case_bound():
+    """A target region instead of a state: the final ellipse (bound N - 1, Samuelson) lies inside
+    it, and the plan costs no more than a feasible candidate in closed form: the geodesic to the
+    region's centre with the start's shape scaled to fit (DESIGN.md sec. 4)."""
+    region = [[12.0, -3.0], [20.0, -3.0], [20.0, 5.0], [12.0, 5.0]]
+    problem = free_space("covariance", K=6, target={"region": region}, constraints={"bound": "worst_case"})
+    plan = gp.plan(problem)
+    assert problem.rho == 9.0
+    mu, Sigma = gp.unpack(plan(plan.T), 2, "covariance")
+    poly = gp.geometry.ConvexPolygon(region)
+    reach = np.sqrt(9.0 * np.einsum("ij,jk,ik->i", poly.A, Sigma, poly.A))
+    assert np.all(poly.A @ mu + reach <= poly.b + 1e-6)
+    S0 = gp.group_state(PAPER_Q0).Sigma
+    c = 4.0 / (3.0 * np.sqrt(np.linalg.eigvalsh(S0)[-1]))  # sqrt(9 lambda_max(c^2 S0)) = 4, the half-width
+    candidate = gp.geodesic_energy(problem.g0, gp.pack([16.0, 1.0], c**2 * S0, "covariance"), 2.0, 10, 2, "covariance")
+    assert plan.energy <= candidate * (1 + 1e-9)
