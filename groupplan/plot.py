@@ -123,9 +123,13 @@ def group_state_figure(result, reference=None, *, figsize=(10, 6)):
     ax2.legend(fontsize=8)
     axes[1, 0].plot(result.t, result.energy)
     axes[1, 0].set_title("energy spent, integral sum |u_i|^2 dt")
-    axes[1, 1].plot(result.step_t, result.margin)
-    axes[1, 1].axhline(0, color="k", lw=0.8)
-    axes[1, 1].set_title(f"containment margin ({result.bound})")
+    ax3 = axes[1, 1]
+    ax3.plot(result.step_t, result.margin, label=f"containment margin ({result.bound}, relative)")
+    if result.monitor is not None and np.isfinite(result.monitor).any():
+        ax3.plot(result.step_t, result.monitor, label="worst robot's free-space clearance")
+    ax3.axhline(0, color="k", lw=0.8)
+    ax3.set_title("margins (> 0: safe)")
+    ax3.legend(fontsize=8)
     for a in axes.ravel():
         a.set_xlabel("t")
     return fig
