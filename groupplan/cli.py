@@ -97,7 +97,8 @@ def write_run(run, plan, problem, out):
     np.savez_compressed(out / "run.npz", t=sim.t, g=sim.g, energy=sim.energy, step_t=sim.step_t, margin=sim.margin,
                         monitor=sim.monitor, positions=sim.positions, robot_ids=sim.robot_ids, rho=sim.rho,
                         abstraction=sim.abstraction, bound=sim.bound, g_dot_cmd=sim.g_dot_cmd,
-                        speed_max=sim.speed_max)
+                        g_broadcast=sim.g_broadcast, g_dot_realised=sim.g_dot_realised, q_final=sim.q_final,
+                        present=sim.present, speed_max=sim.speed_max, hold=sim.hold, integrator=sim.integrator)
     return robots_file
 
 
@@ -105,13 +106,13 @@ def _load_run(path):
     from .simulate import SimulationResult
 
     z = np.load(path, allow_pickle=False)
-    return SimulationResult(t=z["t"], g=z["g"], g_broadcast=z["g_dot_cmd"] * np.nan, g_dot_cmd=z["g_dot_cmd"],
-                            g_dot_realised=z["g_dot_cmd"] * np.nan, energy=z["energy"], step_t=z["step_t"],
+    return SimulationResult(t=z["t"], g=z["g"], g_broadcast=z["g_broadcast"], g_dot_cmd=z["g_dot_cmd"],
+                            g_dot_realised=z["g_dot_realised"], energy=z["energy"], step_t=z["step_t"],
                             margin=z["margin"], speed_max=z["speed_max"], positions=z["positions"],
-                            robot_ids=z["robot_ids"], q_final=z["positions"][-1], present=None, rho=float(z["rho"]),
+                            robot_ids=z["robot_ids"], q_final=z["q_final"], present=z["present"], rho=float(z["rho"]),
                             bound=str(z["bound"]), abstraction=str(z["abstraction"]), n_robots=len(z["speed_max"]),
                             control_period=float(z["t"][1] - z["t"][0]), dt=float(z["step_t"][1] - z["step_t"][0]),
-                            integrator="rk4", monitor=z["monitor"])
+                            integrator=str(z["integrator"]), monitor=z["monitor"], hold=str(z["hold"]))
 
 
 def write_figures(sim, plan, problem, out, *, animation=True):

@@ -161,18 +161,17 @@ def affine_rows(q, M, c, out=None):
 
     See :func:`apply_law` for why rows are paired. ``out`` may be given (not overlapping q).
     """
-    A = M
     n, d = q.shape
     if out is None:
         out = np.empty_like(q, order="C")
     if n < 2 or not (q.flags.c_contiguous and out.flags.c_contiguous):
-        np.matmul(q, A, out=out)
+        np.matmul(q, M, out=out)
         out += c
         return out
     m = n - n % 2
-    np.matmul(q[:m].reshape(m // 2, 2 * d), _pair_block(A), out=out[:m].reshape(m // 2, 2 * d))
+    np.matmul(q[:m].reshape(m // 2, 2 * d), _pair_block(M), out=out[:m].reshape(m // 2, 2 * d))
     if m < n:
-        np.matmul(q[m:], A, out=out[m:])
+        np.matmul(q[m:], M, out=out[m:])
     if d == 2:
         flat = out.view(np.complex128).reshape(n)
         flat += complex(c[0], c[1])

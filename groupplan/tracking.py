@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .abstraction import _moments
 from .behaviors import Gains, Track
 from .errors import InputError
 from .simulate import Faults, SimulationResult, simulate
@@ -89,7 +90,7 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
     if plan.abstraction != problem.abstraction or plan.n_robots != problem.n_robots:
         raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction!r}; the problem has "
                          f"{problem.n_robots}, {problem.abstraction!r}")
-    mu0, Sigma0 = problem.q0.mean(axis=0), np.cov(problem.q0.T, bias=True)
+    mu0, Sigma0, _ = _moments(problem.q0)
     scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
     if not (np.allclose(plan.mu[0], mu0, atol=1e-9 * scale) and np.allclose(plan.Sigma0, Sigma0, atol=1e-9 * scale)):
         raise InputError(f"plan starts at mu = {np.round(plan.mu[0], 6).tolist()}, but the problem's robots are at "
