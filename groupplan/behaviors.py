@@ -1,42 +1,20 @@
-"""Group behaviours: vector fields on G (paper sec. 3.3, eq. 20-27; DESIGN.md sec. 7).
+"""Group behaviours: vector fields on G (paper sec. 3.3, eq. 20-27; docs/design.md sec. 7).
 
 A *behaviour* maps ``(t, g)`` to the commanded group velocity ``g_dot``; the robots realise it
 with the decoupled law (:mod:`groupplan.control`). A *reference* is a trajectory on G: anything
-with ``ref(t) -> g_d(t)`` and ``ref.rate(t) -> g_dot_d(t)`` (and the attributes ``abstraction``
-and ``dim``). :class:`FunctionReference` wraps two callables, :class:`PiecewiseConstantField` is
-the paper's hand-made field of sec. 4.1, and a planned :class:`~groupplan.planner.Plan` is one too.
+with ``ref(t) -> g_d(t)``, ``ref.rate(t) -> g_dot_d(t)`` and an ``abstraction`` attribute.
+:class:`FunctionReference` wraps two callables, :class:`PiecewiseConstantField` is the paper's
+hand-made field of sec. 4.1; a planned :class:`~groupplan.Plan` and a :class:`~groupplan.Geodesic`
+are references too.
 """
 
 import numpy as np
 
-from ._validate import as_vector, check_abstraction, check_space
-from .abstraction import unpack, vector_size
+from ._validate import as_vector
+from .abstraction import as_abstraction
 from .errors import InputError
 
-__all__ = [
-    "Gains",
-    "Stabilize",
-    "Track",
-    "FunctionReference",
-    "PiecewiseConstantField",
-    "check_group_vector",
-]
-
-
-def check_group_vector(g, d, abstraction, name="g"):
-    """A valid point of G: finite, and Sigma positive definite (or sigma > 0)."""
-    g = as_vector(g, vector_size(d, abstraction), name)
-    _, S = unpack(g, d, abstraction)
-    if abstraction == "variance":
-        if not S > 0:
-            raise InputError(f"{name}: sigma must be positive; got {S!r}")
-    else:
-        lam = np.linalg.eigvalsh(S)
-        if not lam[0] > 0:
-            raise InputError(
-                f"{name}: Sigma must be positive definite; got eigenvalues {np.round(lam, 12).tolist()}"
-            )
-    return g
+__all__ = ["Gains", "Stabilize", "Track", "FunctionReference", "PiecewiseConstantField"]
 
 
 class Gains:
@@ -48,12 +26,12 @@ class Gains:
         Symmetric positive definite gain on the mean (a float k means k I).
     k_sigma : float or (n - d,) array_like
         Positive gain(s) on the covariance entries (``k_sigma1..3`` of eq. 21-23) or on sigma.
-    d : int
-    abstraction : {"covariance", "variance"}
+    d : int, keyword-only
+    abstraction : Abstraction or {"covariance", "variance"}, keyword-only
     """
 
-    def __init__(self, K_mu, k_sigma, *, d, abstraction):
-        check_space(d, abstraction)
+    def __init__(self, K_mu, k_sigma, *, d=2, abstraction="covariance"):
+        ab = as_abstraction(abstraction, d)
         K = np.asarray(K_mu, dtype=float)
         if K.ndim == 0:
             K = float(K) * np.eye(d)
@@ -64,32 +42,38 @@ class Gains:
         lam = np.linalg.eigvalsh(K)
         if not lam[0] > 0:
             raise InputError(f"K_mu must be positive definite; got eigenvalues {lam.tolist()}")
-        m = vector_size(d, abstraction) - d
+        m = ab.size - d
         ks = np.asarray(k_sigma, dtype=float)
         ks = np.full(m, float(ks)) if ks.ndim == 0 else ks
         if ks.shape != (m,) or not (np.isfinite(ks).all() and (ks > 0).all()):
-            raise InputError(f"k_sigma must be a positive number or {m} positive numbers; got {np.asarray(k_sigma).tolist()}")
-        self.K_mu, self.k_sigma, self.dim, self.abstraction = K, ks, d, abstraction
-        self.matrix = np.zeros((d + m, d + m))
+            raise InputError(f"k_sigma must be a positive number or {m} positive numbers; got "
+                             f"{np.asarray(k_sigma).tolist()}")
+        self.K_mu, self.k_sigma, self.abstraction = K, ks, ab
+        self.matrix = np.zeros((ab.size, ab.size))
         self.matrix[:d, :d] = K
         self.matrix[d:, d:] = np.diag(ks)
 
+    @property
+    def dim(self):
+        return self.abstraction.dim
+
     def __repr__(self):
-        return f"Gains(K_mu={self.K_mu.tolist()}, k_sigma={self.k_sigma.tolist()})"
+        return f"Gains(K_mu={self.K_mu.tolist()}, k_sigma={self.k_sigma.tolist()}, abstraction={self.abstraction!r})"
 
 
-def _gains(gains, d, abstraction):
-    if gains is None or isinstance(gains, Gains):
-        if gains is not None and (gains.dim, gains.abstraction) != (d, abstraction):
-            raise InputError(
-                f"gains are for d = {gains.dim}, {gains.abstraction!r}; expected d = {d}, {abstraction!r}"
-            )
+def as_gains(gains, abstraction):
+    """A :class:`Gains` for ``abstraction`` from Gains, a dict ``{K_mu, k_sigma}``, or None."""
+    if gains is None:
+        return None
+    if isinstance(gains, Gains):
+        if gains.abstraction != abstraction:
+            raise InputError(f"gains are for {gains.abstraction!r}; expected {abstraction!r}")
         return gains
     if isinstance(gains, dict):
         unknown = set(gains) - {"K_mu", "k_sigma"}
         if unknown:
             raise InputError(f"gains: unknown keys {sorted(unknown)}; expected 'K_mu' and 'k_sigma'")
-        return Gains(gains.get("K_mu", 1.0), gains.get("k_sigma", 1.0), d=d, abstraction=abstraction)
+        return Gains(gains.get("K_mu", 1.0), gains.get("k_sigma", 1.0), d=abstraction.dim, abstraction=abstraction)
     raise InputError(f"gains must be a Gains, a dict with K_mu and k_sigma, or None; got {type(gains).__name__}")
 
 
@@ -100,13 +84,16 @@ class Stabilize:
     ``V = |g_target - g|^2 / 2`` of eq. (31) non-increasing.
     """
 
-    def __init__(self, g_target, gains, *, d, abstraction):
-        check_abstraction(abstraction)
-        self.dim, self.abstraction = d, abstraction
-        self.g_target = check_group_vector(g_target, d, abstraction, "g_target")
-        self.gains = _gains(gains, d, abstraction)
+    def __init__(self, g_target, gains, *, d=2, abstraction="covariance"):
+        self.abstraction = as_abstraction(abstraction, d)
+        self.g_target = self.abstraction.check_state(g_target, "g_target")
+        self.gains = as_gains(gains, self.abstraction)
         if self.gains is None:
             raise InputError("Stabilize needs gains (K_mu symmetric positive definite, k_sigma > 0)")
+
+    @property
+    def dim(self):
+        return self.abstraction.dim
 
     def __call__(self, t, g):
         return self.gains.matrix @ (self.g_target - g)
@@ -124,15 +111,17 @@ class Track:
     """
 
     def __init__(self, reference, gains=None):
-        for attr in ("rate", "abstraction", "dim"):
-            if not hasattr(reference, attr) or not callable(reference):
-                raise InputError(
-                    "reference must be callable as ref(t) -> g_d and have rate(t), abstraction and dim "
-                    f"(see groupplan.FunctionReference); got {type(reference).__name__}"
-                )
+        if not (callable(reference) and callable(getattr(reference, "rate", None))
+                and hasattr(reference, "abstraction")):
+            raise InputError("reference must be callable as ref(t) -> g_d and have rate(t) and an abstraction "
+                             f"(see groupplan.FunctionReference); got {type(reference).__name__}")
         self.reference = reference
-        self.dim, self.abstraction = reference.dim, reference.abstraction
-        self.gains = _gains(gains, self.dim, self.abstraction)
+        self.abstraction = as_abstraction(reference.abstraction, getattr(reference, "dim", None))
+        self.gains = as_gains(gains, self.abstraction)
+
+    @property
+    def dim(self):
+        return self.abstraction.dim
 
     def __call__(self, t, g):
         g_dot = np.asarray(self.reference.rate(t), dtype=float)
@@ -148,19 +137,21 @@ class FunctionReference:
     measures it by central differences.
     """
 
-    def __init__(self, g_d, g_dot_d, *, d, abstraction):
-        check_space(d, abstraction)
+    def __init__(self, g_d, g_dot_d, *, d=2, abstraction="covariance"):
+        self.abstraction = as_abstraction(abstraction, d)
         if not (callable(g_d) and callable(g_dot_d)):
             raise InputError("g_d and g_dot_d must be callables of t")
         self._g, self._g_dot = g_d, g_dot_d
-        self.dim, self.abstraction = d, abstraction
-        self._n = vector_size(d, abstraction)
+
+    @property
+    def dim(self):
+        return self.abstraction.dim
 
     def __call__(self, t):
-        return as_vector(self._g(t), self._n, "g_d(t)")
+        return as_vector(self._g(t), self.abstraction.size, "g_d(t)")
 
     def rate(self, t):
-        return as_vector(self._g_dot(t), self._n, "g_dot_d(t)")
+        return as_vector(self._g_dot(t), self.abstraction.size, "g_dot_d(t)")
 
     def check_consistency(self, times, h=1e-6):
         """Max over ``times`` of |(g_d(t+h) - g_d(t-h))/2h - g_dot_d(t)|."""
@@ -178,26 +169,28 @@ class PiecewiseConstantField:
     times : (K + 1,) array_like
         Increasing.
     states : (K + 1, n) array_like
-        Valid points of G (for the variance abstraction sigma > 0; for the covariance one SPD,
-        and Sigma stays SPD in between since it is a convex combination).
-    d : int
-    abstraction : {"covariance", "variance"}
+        Valid points of G (for the covariance abstraction Sigma stays SPD in between since it is a
+        convex combination).
+    d : int, keyword-only
+    abstraction : Abstraction or {"covariance", "variance"}, keyword-only
     """
 
-    def __init__(self, times, states, *, d, abstraction):
-        check_space(d, abstraction)
+    def __init__(self, times, states, *, d=2, abstraction="covariance"):
+        self.abstraction = ab = as_abstraction(abstraction, d)
         times = np.asarray(times, dtype=float)
         states = np.asarray(states, dtype=float)
-        n = vector_size(d, abstraction)
         if times.ndim != 1 or times.size < 2 or not np.all(np.diff(times) > 0) or not np.isfinite(times).all():
             raise InputError(f"times must be a finite increasing sequence of >= 2 values; got {times.tolist()}")
-        if states.shape != (times.size, n):
-            raise InputError(f"states must have shape ({times.size}, {n}); got {states.shape}")
+        if states.shape != (times.size, ab.size):
+            raise InputError(f"states must have shape ({times.size}, {ab.size}); got {states.shape}")
         for k, s in enumerate(states):
-            check_group_vector(s, d, abstraction, f"states[{k}]")
+            ab.check_state(s, f"states[{k}]")
         self.times, self.states = times, states
         self.rates = np.diff(states, axis=0) / np.diff(times)[:, None]
-        self.dim, self.abstraction = d, abstraction
+
+    @property
+    def dim(self):
+        return self.abstraction.dim
 
     def _segment(self, t):
         return int(np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, self.rates.shape[0] - 1))

@@ -1,12 +1,20 @@
 """The command line: ``groupplan plan | track | verify | show | bench`` (also ``python -m groupplan``).
 
-Exit codes: 0 done, 1 a verification check failed, 2 bad input (one clear line, no traceback),
-3 solver failure (the status and the violated constraint named), 4 an internal error (a bug: one
-line; ``GROUPPLAN_DEBUG=1`` shows the traceback).
+Exit codes:
+
+* 0: done, every promise kept and every check passed;
+* 1: a promise of the plan broke in the tracked run (a robot left the free space, the separation
+  or the containment broke, the target was missed, a robot was lost), or a verification check
+  failed: the last line says which, for how many, the worst value and when;
+* 2: bad input (a problem file, a saved result, an option): one line naming the file and the key;
+* 3: no plan: the mission is infeasible, or the solver failed (the constraint, where and when);
+* 4: an internal error (a bug): one line; ``GROUPPLAN_DEBUG=1`` shows the traceback.
+
+Every result file is written to a temporary name and renamed into place; a reused output folder
+loses groupplan's own files from an earlier run first, and ``summary.json`` is written last.
 """
 
 import argparse
-import json
 import os
 import pathlib
 import sys
@@ -14,9 +22,10 @@ import time
 
 import numpy as np
 
+from . import __version__
 from .errors import GroupPlanError, InputError, SimulationError, SolverError
 
-EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_SOLVER, EXIT_INTERNAL = 0, 1, 2, 3, 4
+EXIT_OK, EXIT_BROKEN, EXIT_INPUT, EXIT_NO_PLAN, EXIT_INTERNAL = 0, 1, 2, 3, 4
 #: Above this many robots, trajectories are written as NPZ instead of CSV.
 CSV_MAX_ROBOTS = 1000
 
@@ -48,106 +57,72 @@ class _Reporter:
         return report
 
 
+class _Broken(Exception):
+    """A promise broke or a check failed: exit 1 with this line."""
+
+
 # --------------------------------------------------------------------------- writing results
-def write_plan(plan, problem, out):
-    data = {"problem": {"name": problem.name, "source": str(pathlib.Path(problem.source).resolve())}, **plan.to_dict()}
-    (out / "plan.json").write_text(json.dumps(data, indent=1))
-
-
-def read_plan(path):
-    from .planner import Plan
-
-    path = pathlib.Path(path)
-    if path.is_dir():
-        path = path / "plan.json"
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read the saved plan: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not a saved plan (invalid JSON: {exc.msg})") from exc
-    try:
-        return Plan.from_dict(data), data.get("problem", {})
-    except (KeyError, TypeError, ValueError) as exc:
-        raise InputError(f"{path}: not a saved plan (missing or bad field {exc})") from exc
-
-
-def write_run(run, plan, problem, out):
+def write_run(run, plan, out):
     """group.csv, robots.csv or robots.npz, and run.npz (everything ``show`` needs)."""
+    from .results import write_atomic
+
     sim = run.simulation
-    names = ["mu_x", "mu_y"] + (["sigma"] if sim.abstraction == "variance" else ["s1", "s2", "s3"])
-    gd = np.array([plan(t) for t in sim.t])
-    with open(out / "group.csv", "w") as fh:
-        fh.write(",".join(["t", *names, *[f"{c}_d" for c in names], "energy"]) + "\n")
-        for k, t in enumerate(sim.t):
-            fh.write(",".join(f"{v:.12g}" for v in (t, *sim.g[k], *gd[k], sim.energy[k])) + "\n")
-    if problem.n_robots <= CSV_MAX_ROBOTS:
-        with open(out / "robots.csv", "w") as fh:
-            fh.write("t,robot,x,y\n")
-            for k, t in enumerate(sim.t):
-                for j, rid in enumerate(sim.robot_ids):
-                    x, y = sim.positions[k, j]
-                    fh.write(f"{t:.12g},{rid},{x:.12g},{y:.12g}\n")
+    names = sim.abstraction.component_names()
+    gd = plan.sample(sim.t)
+    header = ",".join(["t", *names, *[f"{c}_d" for c in names], "energy"])
+    rows = np.column_stack([sim.t, sim.g, gd, sim.energy])
+    write_atomic(out / "group.csv", lambda fh: np.savetxt(
+        fh, rows, delimiter=",", fmt="%.12g", comments="",
+        header="# groupplan group.csv: t in s, mean in m, spread in m^2, energy in m^2/s; *_d: the plan\n" + header))
+    if sim.n_robots <= CSV_MAX_ROBOTS:
+        k = np.repeat(np.arange(sim.t.size), sim.robot_ids.size)
+        table = np.column_stack([sim.t[k], np.tile(sim.robot_ids, sim.t.size), sim.positions.reshape(-1, 2)])
+        write_atomic(out / "robots.csv", lambda fh: np.savetxt(
+            fh, table, delimiter=",", fmt=["%.12g", "%d", "%.12g", "%.12g"], comments="",
+            header="# groupplan robots.csv: t in s, robot index, x and y in m\nt,robot,x,y"))
         robots_file = "robots.csv"
     else:
         # a subset of the robots at every control instant, and every robot at a few instants
-        np.savez_compressed(out / "robots.npz", t=sim.t, robot=sim.robot_ids, positions=sim.positions,
-                            all_t=run.snapshot_t, all_positions=run.snapshots)
+        write_atomic(out / "robots.npz", lambda fh: np.savez_compressed(
+            fh, t=sim.t, robot=sim.robot_ids, positions=sim.positions, all_t=sim.snapshot_t,
+            all_positions=sim.snapshots))
         robots_file = "robots.npz"
-    np.savez_compressed(out / "run.npz", t=sim.t, g=sim.g, energy=sim.energy, step_t=sim.step_t, margin=sim.margin,
-                        monitor=sim.monitor, positions=sim.positions, robot_ids=sim.robot_ids, rho=sim.rho,
-                        abstraction=sim.abstraction, bound=sim.bound, g_dot_cmd=sim.g_dot_cmd,
-                        g_broadcast=sim.g_broadcast, g_dot_realised=sim.g_dot_realised, q_final=sim.q_final,
-                        present=sim.present, speed_max=sim.speed_max, hold=sim.hold, integrator=sim.integrator)
-    return robots_file
+    write_atomic(out / "run.npz", sim.to_npz)
+    return [robots_file, "group.csv", "run.npz"]
 
 
-def _load_run(path):
-    from .simulate import SimulationResult
-
-    z = np.load(path, allow_pickle=False)
-    return SimulationResult(t=z["t"], g=z["g"], g_broadcast=z["g_broadcast"], g_dot_cmd=z["g_dot_cmd"],
-                            g_dot_realised=z["g_dot_realised"], energy=z["energy"], step_t=z["step_t"],
-                            margin=z["margin"], speed_max=z["speed_max"], positions=z["positions"],
-                            robot_ids=z["robot_ids"], q_final=z["q_final"], present=z["present"], rho=float(z["rho"]),
-                            bound=str(z["bound"]), abstraction=str(z["abstraction"]), n_robots=len(z["speed_max"]),
-                            control_period=float(z["t"][1] - z["t"][0]), dt=float(z["step_t"][1] - z["step_t"][0]),
-                            integrator=str(z["integrator"]), monitor=z["monitor"], hold=str(z["hold"]))
-
-
-def write_figures(sim, plan, problem, out, *, animation=True):
+def write_figures(sim, plan, mission, out, *, animation=True, passed=True):
     from . import plot
+    from .results import write_atomic
 
-    ws = problem.workspace
-    geom = {"obstacles": [p.vertices for p in ws.polygons], "discs": [(d.center, d.radius) for d in ws.discs],
-            "cells": [c.vertices for c in ws.cells]}
-    plot.snapshot_figure(sim, count=8, reference=plan, title=f"{problem.name}: planned on G, tracked by every robot",
-                         **geom).savefig(out / "snapshots.png", dpi=120)
-    fig = plot.group_state_figure(sim, reference=plan)
-    fig.savefig(out / "group_state.png", dpi=110)
+    title = f"{mission.name}: planned on G, tracked by every robot" if passed else \
+        f"{mission.name}: run that broke a promise (see summary.json)"
+    fig = plot.snapshot_figure(sim, count=8, reference=plan, title=title, workspace=mission.workspace,
+                               target=mission.target)
+    write_atomic(out / "snapshots.png", lambda fh: fig.savefig(fh, format="png", dpi=120))
+    fig = plot.group_state_figure(sim, reference=plan, separation=mission.constraints.separation)
+    write_atomic(out / "group_state.png", lambda fh: fig.savefig(fh, format="png", dpi=110))
     files = ["snapshots.png", "group_state.png"]
     if animation:
-        plot.animation(sim, out / "animation.gif", reference=plan, **geom)
+        write_atomic(out / "animation.gif", lambda fh: plot.animation(sim, fh, reference=plan,
+                                                                      workspace=mission.workspace))
         files.append("animation.gif")
     return files
 
 
 # --------------------------------------------------------------------------- sub-commands
-def _load(path):
-    from .problem import load_problem
-
-    return load_problem(path)
-
-
 def _faults(args, n_robots):
     from .simulate import Faults
+
+    def spread(frac):
+        count = int(round(frac * n_robots))
+        return tuple(np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist())
 
     stuck = ()
     if args.stuck:
         if not 0 <= args.stuck < 1:
             raise InputError(f"--stuck must be a fraction in [0, 1); got {args.stuck}")
-        count = int(round(args.stuck * n_robots))
-        stuck = tuple(np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist())
+        stuck = spread(args.stuck)
     dropouts = ()
     for spec in args.dropout or ():
         try:
@@ -156,127 +131,179 @@ def _faults(args, n_robots):
             raise InputError(f"--dropout must be TIME:FRACTION (for example 1.0:0.2); got {spec!r}") from exc
         if not 0 < frac < 1:
             raise InputError(f"--dropout fraction must lie in (0, 1); got {frac}")
-        count = int(round(frac * n_robots))
-        dropouts += ((when, np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist()),)
+        dropouts += ((when, spread(frac)),)
+    for name in ("noise", "K_mu", "k_sigma", "control_period", "dt"):
+        value = getattr(args, name, None)
+        if value is not None and not (np.isfinite(value) and value >= 0):
+            raise InputError(f"--{name.replace('_', '-')} must be a finite non-negative number; got {value}")
+    if args.delay < 0:
+        raise InputError(f"--delay must be a whole number of control periods >= 0; got {args.delay}")
     return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, dropouts=dropouts, seed=args.seed)
 
 
-def _track(problem, plan, args, rep):
+def _track(mission, plan, args, rep):
     from .behaviors import Gains
     from .tracking import track
 
     gains = None
     if args.K_mu is not None or args.k_sigma is not None:
-        cfg = problem.tracking
-        gains = Gains(args.K_mu if args.K_mu is not None else cfg["K_mu"],
-                      args.k_sigma if args.k_sigma is not None else cfg["k_sigma"], d=2, abstraction=problem.abstraction)
+        cfg = mission.tracking
+        gains = Gains(args.K_mu if args.K_mu is not None else cfg.K_mu,
+                      args.k_sigma if args.k_sigma is not None else cfg.k_sigma, d=2, abstraction=mission.abstraction)
     t0 = time.perf_counter()
-    run = track(problem, plan, control_period=args.control_period, dt=args.dt, gains=gains,
-                faults=_faults(args, problem.n_robots), hold=args.hold, integrator=args.integrator,
+    run = track(mission, plan, control_period=args.control_period, dt=args.dt, gains=gains,
+                faults=_faults(args, mission.n_robots), hold=args.hold, integrator=args.integrator,
                 progress=rep.fraction("tracking"))
-    rep.say(f"tracked {problem.n_robots} robots in {time.perf_counter() - t0:.1f} s: energy {run.energy:.6g} "
-            f"({run.energy_ratio:.6f} of the plan), worst clearance {run.min_clearance:.4g}, "
-            f"robots ever outside {run.robots_outside}")
+    rep.say(f"tracked {mission.n_robots} robots in {time.perf_counter() - t0:.1f} s (control period "
+            f"{run.simulation.control_period:g} s{', exact' if run.exact else ''}): energy {run.energy:.6g} "
+            f"({run.energy_ratio:.6f} of the plan), worst clearance {run.min_clearance:.4g}, robots ever outside "
+            f"{run.robots_outside}" + (f", closest pair {run.closest_pair:.4g}" if np.isfinite(run.closest_pair) else ""))
     return run
+
+
+def _plan_summary(plan):
+    d = plan.to_dict()
+    return {k: d[k] for k in ("status", "energy", "T", "build_time", "solve_time", "iterations", "margins", "bound")}
+
+
+def _outputs(run, plan, mission, out, args, rep):
+    """Run files and figures; returns the file names."""
+    files = write_run(run, plan, out)
+    if not args.no_figures:
+        rep.say("writing figures")
+        files += write_figures(run.simulation, plan, mission, out, animation=not args.no_animation, passed=run.passed)
+    return files
+
+
+def _verify(mission, plan, run, args, rep, out=None):
+    from .results import write_json
+    from .verify import verify
+
+    report = verify(mission, plan, run, full_state=not args.no_full_state, progress=lambda m: rep.say(f"verify: {m}"))
+    if out is not None:
+        write_json(out / "verify.json", report.to_dict())
+    return report
+
+
+def _finish(summary, report, run, args, out, label):
+    """summary.json last, the table, and the last line: which promise broke, or that all held."""
+    from .results import write_summary
+
+    if out is not None:
+        write_summary(out, summary)
+    # the plan's own failures first (they explain the run's), then the run's broken promises
+    broken = ([f"check {c.name} failed: measured {c.value:.6g} (tolerance {c.tolerance:.3g}): {c.detail}"
+               for c in report.failed if not c.name.startswith("run_")] if report is not None else []) + \
+             ([p.line() for p in run.broken] if run is not None else [])
+    if args.json:
+        import json
+
+        print(json.dumps(summary, allow_nan=False, default=float))
+    elif report is not None:
+        print(report.table())
+    if broken:
+        raise _Broken(f"{len(broken)} promise(s)/check(s) broken; first: {broken[0]}")
+    if not args.json:
+        print(f"{label}; every promise kept{'; results in ' + str(out) + '/' if out is not None else ''}")
+    return EXIT_OK
 
 
 def cmd_plan(args, rep):
     from .planner import plan as plan_mission
-    from .verify import verify
+    from .problem import load_problem
+    from .results import prepare_folder, write_plan
 
-    problem = _load(args.problem)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rep.say(f"planning {problem.name}: {problem.n_robots} robots, {problem.abstraction} abstraction, "
-            f"K = {args.intervals or problem.solver['intervals']}")
-    plan = plan_mission(problem, intervals=args.intervals)
+    mission = load_problem(args.problem)
+    out = prepare_folder(args.out)
+    rep.say(f"planning {mission.name}: {mission.n_robots} robots, {mission.abstraction.name} abstraction, "
+            f"K = {args.intervals or mission.solver.intervals}")
+    plan = plan_mission(mission, intervals=args.intervals)
     rep.say(f"plan {plan.status}: energy {plan.energy:.6g}, T = {plan.T:.4g}, build {plan.build_time:.2f} s, "
-            f"solve {plan.solve_time:.2f} s ({plan.iterations} iterations)")
-    write_plan(plan, problem, out)
-    summary = {"problem": problem.name, "plan": {k: plan.to_dict()[k] for k in
-                                                 ("status", "energy", "T", "build_time", "solve_time", "iterations", "margins")},
-               "files": ["plan.json"]}
-    code = EXIT_OK
+            f"solve {plan.solve_time:.2f} s ({plan.iterations} iterations, bound {plan.bound!r})")
+    write_plan(plan, mission, out)
+    summary = {"problem": mission.name, "plan": _plan_summary(plan), "files": ["plan.json"]}
+    run = report = None
     if not args.no_track:
-        run = _track(problem, plan, args, rep)
-        summary["files"].append(write_run(run, plan, problem, out))
-        summary["files"] += ["group.csv", "run.npz"]
-        summary["track"] = {"energy": run.energy, "energy_ratio": run.energy_ratio, "min_clearance": run.min_clearance,
-                            "robots_outside": run.robots_outside, "min_margin": run.min_margin,
-                            "tracking_error": run.tracking_error}
-        if not args.no_figures:
-            rep.say("writing figures")
-            summary["files"] += write_figures(run.simulation, plan, problem, out, animation=not args.no_animation)
+        run = _track(mission, plan, args, rep)
+        summary["files"] += _outputs(run, plan, mission, out, args, rep)
+        summary["track"] = run.summary()
         if not args.no_verify:
-            report = verify(problem, plan, run, full_state=not args.no_full_state, progress=lambda m: rep.say(f"verify: {m}"))
-            (out / "verify.json").write_text(json.dumps(report.to_dict(), indent=1))
+            report = _verify(mission, plan, run, args, rep, out)
             summary["files"].append("verify.json")
             summary["verify"] = {c.name: c.passed for c in report.checks}
-            if not args.json:
-                print(report.table())
-            code = EXIT_OK if report.passed else EXIT_CHECK
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(f"{problem.name}: plan {plan.status}, energy {plan.energy:.6g}; results in {out}/")
-    return code
+    return _finish(summary, report, run, args, out, f"{mission.name}: plan {plan.status}, energy {plan.energy:.6g}")
+
+
+def _saved_plan(args, mission):
+    from .results import read_plan
+
+    plan, saved = read_plan(args.plan)
+    if not plan.success:
+        raise InputError(f"{args.plan}: the saved plan has status {plan.status!r}; only a successful plan can be tracked")
+    return plan, saved
 
 
 def cmd_track(args, rep):
-    problem = _load(args.problem)
-    plan, _ = read_plan(args.plan)
-    out = pathlib.Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    run = _track(problem, plan, args, rep)
-    write_plan(plan, problem, out)  # so that the folder is self-contained for 'groupplan show'
-    files = ["plan.json", write_run(run, plan, problem, out), "group.csv", "run.npz"]
-    if not args.no_figures:
-        files += write_figures(run.simulation, plan, problem, out, animation=not args.no_animation)
-    summary = {"energy": run.energy, "energy_ratio": run.energy_ratio, "min_clearance": run.min_clearance,
-               "robots_outside": run.robots_outside, "min_margin": run.min_margin,
-               "tracking_error": run.tracking_error, "files": files}
-    (out / "summary.json").write_text(json.dumps(summary, indent=1))
-    print(json.dumps(summary) if args.json else
-          f"tracked: energy {run.energy:.6g} ({run.energy_ratio:.6f} of the plan), worst clearance "
-          f"{run.min_clearance:.4g}, robots ever outside {run.robots_outside}; results in {out}/")
-    return EXIT_OK
+    from .problem import load_problem
+    from .results import prepare_folder, write_plan
+
+    mission = load_problem(args.problem)
+    plan, _ = _saved_plan(args, mission)
+    out = prepare_folder(args.out)
+    run = _track(mission, plan, args, rep)
+    write_plan(plan, mission, out)  # so that the folder is self-contained for 'groupplan show'
+    files = ["plan.json", *_outputs(run, plan, mission, out, args, rep)]
+    summary = {"problem": mission.name, "plan": _plan_summary(plan), "track": run.summary(), "files": files}
+    if not args.json:
+        for p in run.promises:
+            rep.say(f"  {p.line()}")
+    return _finish(summary, None, run, args, out, f"tracked: energy {run.energy:.6g} ({run.energy_ratio:.6f} of the plan)")
 
 
 def cmd_verify(args, rep):
     from .planner import plan as plan_mission
+    from .problem import load_problem
     from .tracking import track
-    from .verify import verify
 
-    problem = _load(args.problem)
+    mission = load_problem(args.problem)
     if args.plan:
-        plan, _ = read_plan(args.plan)
+        plan, _ = _saved_plan(args, mission)
     else:
-        rep.say(f"planning {problem.name}")
-        plan = plan_mission(problem)
+        rep.say(f"planning {mission.name}")
+        plan = plan_mission(mission)
     rep.say("tracking")
-    run = track(problem, plan, progress=rep.fraction("tracking"))
-    report = verify(problem, plan, run, full_state=not args.no_full_state, progress=lambda m: rep.say(f"verify: {m}"))
-    print(json.dumps(report.to_dict(), indent=1) if args.json else report.table())
-    return EXIT_OK if report.passed else EXIT_CHECK
+    run = track(mission, plan, progress=rep.fraction("tracking"))
+    report = _verify(mission, plan, run, args, rep)
+    summary = {"problem": mission.name, "verify": report.to_dict()}
+    return _finish(summary, report, run, args, None, f"{mission.name}: every check passed")
 
 
 def cmd_show(args, rep):
+    from .problem import load_problem
+    from .results import read_plan, read_summary
+    from .simulate import SimulationResult
+
     out = pathlib.Path(args.dir)
-    plan, meta = read_plan(out)
-    if not (out / "run.npz").exists():
-        raise InputError(f"{out}: no run.npz (plan with tracking, or run 'groupplan track', first)")
-    problem = _load(args.problem or meta.get("source", ""))
-    sim = _load_run(out / "run.npz")
-    files = write_figures(sim, plan, problem, out, animation=not args.no_animation)
+    summary = read_summary(out)
+    plan, mission = read_plan(out)
+    if args.problem:
+        mission = load_problem(args.problem)
+    if mission is None:
+        raise InputError(f"{out}/plan.json holds no mission; give --problem")
+    if "run.npz" not in summary["files"]:
+        raise InputError(f"{out}: no tracked run (plan without --no-track, or run 'groupplan track', first)")
+    sim = SimulationResult.from_npz(out / "run.npz")
+    passed = summary.get("track", {}).get("passed", True)
+    files = write_figures(sim, plan, mission, out, animation=not args.no_animation, passed=passed)
     print(f"figures written to {out}/: {', '.join(files)}")
     return EXIT_OK
 
 
 def _tracking_options(p):
     g = p.add_argument_group("tracking")
-    g.add_argument("--control-period", type=float, help="seconds between broadcasts (default: the problem's)")
-    g.add_argument("--dt", type=float, help="integration step (default: control period / 4)")
+    g.add_argument("--control-period", type=float, help="seconds between broadcasts (default: the problem's, else "
+                                                         "the largest <= 0.01 s dividing the knot spacing)")
+    g.add_argument("--dt", type=float, help="integration and monitoring step (default: control period / 4)")
     g.add_argument("--K-mu", dest="K_mu", type=float, help="feedback gain on the mean")
     g.add_argument("--k-sigma", dest="k_sigma", type=float, help="feedback gain on the spread")
     g.add_argument("--hold", choices=["velocity", "group"], default="velocity", help="what robots do between broadcasts")
@@ -284,21 +311,22 @@ def _tracking_options(p):
     g.add_argument("--delay", type=int, default=0, help="broadcast delay in control periods")
     g.add_argument("--stuck", type=float, default=0.0, help="fraction of robots that ignore commands")
     g.add_argument("--dropout", action="append", metavar="TIME:FRACTION",
-                   help="a fraction of the robots leaves at TIME (repeatable)")
-    g.add_argument("--integrator", choices=["rk4", "euler"], default="rk4", help="the robots' integrator")
+                   help="a fraction of the robots stops reporting at TIME (repeatable)")
+    g.add_argument("--integrator", choices=["rk4", "euler"], default="rk4", help="the robots' integrator (group hold)")
     g.add_argument("--seed", type=int, default=0, help="seed of the noise")
 
 
 def build_parser():
     parser = argparse.ArgumentParser(prog="groupplan", description="Plan and control large groups of robots as one.")
+    parser.add_argument("--version", action="version", version=f"groupplan {__version__}")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--quiet", action="store_true", help="no progress messages")
     common.add_argument("--json", action="store_true", help="machine-readable output (implies --quiet)")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("plan", parents=[common], help="plan a mission, track it with the decoupled law, verify, write everything")
+    p = sub.add_parser("plan", parents=[common], help="plan a mission, track it, verify, write everything")
     p.add_argument("problem", help="problem file (TOML)")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (groupplan's own files from an earlier run are removed)")
     p.add_argument("--intervals", type=int, help="number of intervals K (default: the problem's)")
     p.add_argument("--no-track", action="store_true", help="stop after planning")
     p.add_argument("--no-verify", action="store_true", help="skip the verification")
@@ -308,7 +336,7 @@ def build_parser():
     _tracking_options(p)
     p.set_defaults(run=cmd_plan)
 
-    p = sub.add_parser("track", parents=[common], help="re-run a saved plan with other settings (faults, gains, integrator)")
+    p = sub.add_parser("track", parents=[common], help="track a saved plan with other settings (faults, gains, period)")
     p.add_argument("problem")
     p.add_argument("--plan", required=True, help="plan.json (or the folder holding it)")
     p.add_argument("--out", required=True)
@@ -317,7 +345,7 @@ def build_parser():
     _tracking_options(p)
     p.set_defaults(run=cmd_track)
 
-    p = sub.add_parser("verify", parents=[common], help="verify the minimum-energy claim and the tracked run's safety")
+    p = sub.add_parser("verify", parents=[common], help="verify a plan against the mission, the law, its optimality")
     p.add_argument("problem")
     p.add_argument("--plan", help="a saved plan.json (default: plan the problem)")
     p.add_argument("--no-full-state", action="store_true")
@@ -325,7 +353,7 @@ def build_parser():
 
     p = sub.add_parser("show", parents=[common], help="figures from saved results")
     p.add_argument("dir", help="a folder written by 'groupplan plan' or 'groupplan track'")
-    p.add_argument("--problem", help="problem file (default: the one recorded in plan.json)")
+    p.add_argument("--problem", help="problem file (default: the mission saved in plan.json)")
     p.add_argument("--no-animation", action="store_true")
     p.set_defaults(run=cmd_show)
 
@@ -345,9 +373,12 @@ def main(argv=None):
     rep = _Reporter(getattr(args, "quiet", False) or getattr(args, "json", False))
     try:
         return args.run(args, rep)
-    except (SolverError, SimulationError, np.linalg.LinAlgError) as exc:
+    except _Broken as exc:
         print(f"groupplan: {exc}", file=sys.stderr)
-        return EXIT_SOLVER
+        return EXIT_BROKEN
+    except (SolverError, SimulationError, np.linalg.LinAlgError) as exc:
+        print(f"groupplan: no plan: {exc}" if isinstance(exc, SolverError) else f"groupplan: {exc}", file=sys.stderr)
+        return EXIT_NO_PLAN if isinstance(exc, SolverError) else EXIT_BROKEN
     except (GroupPlanError, ValueError) as exc:
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_INPUT
@@ -355,7 +386,7 @@ def main(argv=None):
         print(f"groupplan: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("groupplan: interrupted", file=sys.stderr)
+        print("groupplan: interrupted (no partial result file was left under its final name)", file=sys.stderr)
         return 130
     except Exception as exc:  # noqa: BLE001 - a bug: one line, its own code, the traceback on request
         if os.environ.get("GROUPPLAN_DEBUG"):

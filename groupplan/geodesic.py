@@ -1,4 +1,4 @@
-"""Free-space optimum in closed form: the Bures-Wasserstein geodesic (DESIGN.md sec. 4).
+"""Free-space optimum in closed form: the Bures-Wasserstein geodesic (docs/design.md sec. 4).
 
 With no constraints, the minimum-energy motion from (mu0, Sigma0) to (mu1, Sigma1) in time T is
 McCann's interpolation between the Gaussians: every robot moves on a straight line at constant
@@ -14,9 +14,8 @@ scale about the moving mean.
 
 import numpy as np
 
-from ._validate import as_positive, check_abstraction, check_space
-from .abstraction import pack, unpack, vector_size
-from .behaviors import check_group_vector
+from ._validate import as_positive
+from .abstraction import as_abstraction
 
 __all__ = ["spd_sqrt", "transport_map", "wasserstein2_squared", "geodesic_energy", "Geodesic"]
 
@@ -29,26 +28,20 @@ def spd_sqrt(S):
 
 def transport_map(S0, S1):
     """The SPD matrix T with ``T S0 T = S1`` (the optimal linear transport map)."""
-    R = spd_sqrt(S0)
-    Ri = np.linalg.inv(R)
-    T = Ri @ spd_sqrt(R @ S1 @ R) @ Ri
-    return 0.5 * (T + T.T)
+    S0 = np.asarray(S0, dtype=float)
+    return as_abstraction("covariance", S0.shape[0]).transport_map(S0, np.asarray(S1, dtype=float))
 
 
 def wasserstein2_squared(g0, g1, d, abstraction):
-    """Squared 2-Wasserstein distance between the group states' Gaussians (W2^2 of DESIGN.md sec. 4).
+    """Squared 2-Wasserstein distance between the group states' Gaussians (W2^2).
 
     For the variance abstraction, ``|mu1 - mu0|^2 + (sqrt(sigma1) - sqrt(sigma0))^2``: the
     distance when the shape is kept (eq. 34).
     """
-    check_abstraction(abstraction)
-    mu0, S0 = unpack(check_group_vector(g0, d, abstraction, "g0"), d, abstraction)
-    mu1, S1 = unpack(check_group_vector(g1, d, abstraction, "g1"), d, abstraction)
-    dm = float(np.sum((mu1 - mu0) ** 2))
-    if abstraction == "variance":
-        return dm + (np.sqrt(S1) - np.sqrt(S0)) ** 2
-    R = spd_sqrt(S0)
-    return dm + float(np.trace(S0 + S1 - 2.0 * spd_sqrt(R @ S1 @ R)))
+    ab = as_abstraction(abstraction, d)
+    mu0, S0 = ab.unpack(ab.check_state(g0, "g0"))
+    mu1, S1 = ab.unpack(ab.check_state(g1, "g1"))
+    return float(np.sum((mu1 - mu0) ** 2)) + ab.spread_distance2(S0, S1)
 
 
 def geodesic_energy(g0, g1, T, n_robots, d, abstraction):
@@ -63,19 +56,18 @@ class Geodesic:
     every robot at ``mu(t) + M(t) d_i(0)``.
     """
 
-    def __init__(self, g0, g1, T, *, d, abstraction):
-        check_space(d, abstraction)
-        self.dim, self.abstraction = d, abstraction
-        self.g0 = check_group_vector(g0, d, abstraction, "g0")
-        self.g1 = check_group_vector(g1, d, abstraction, "g1")
+    def __init__(self, g0, g1, T, *, d=2, abstraction="covariance"):
+        self.abstraction = ab = as_abstraction(abstraction, d)
+        self.g0 = ab.check_state(g0, "g0")
+        self.g1 = ab.check_state(g1, "g1")
         self.T = as_positive(T, "T")
-        self.mu0, self.S0 = unpack(self.g0, d, abstraction)
-        self.mu1, S1 = unpack(self.g1, d, abstraction)
-        if abstraction == "variance":
-            self.T_map = np.sqrt(S1 / self.S0) * np.eye(d)
-        else:
-            self.T_map = transport_map(self.S0, S1)
-        self.n = vector_size(d, abstraction)
+        self.mu0, self.S0 = ab.unpack(self.g0)
+        self.mu1, S1 = ab.unpack(self.g1)
+        self.T_map = ab.transport_map(self.S0, S1)
+
+    @property
+    def dim(self):
+        return self.abstraction.dim
 
     def affine(self, t):
         s = float(np.clip(float(t) / self.T, 0.0, 1.0))
@@ -83,21 +75,16 @@ class Geodesic:
 
     def __call__(self, t):
         mu, M = self.affine(t)
-        if self.abstraction == "variance":
-            return np.r_[mu, M[0, 0] ** 2 * self.S0]
-        return pack(mu, M @ self.S0 @ M, "covariance")
+        return self.abstraction.pack_spread(mu, self.abstraction.moved_spread(self.S0, M))
 
     def rate(self, t):
         t = float(t)
         if t < 0 or t >= self.T:
-            return np.zeros(self.n)
+            return np.zeros(self.abstraction.size)
         _, M = self.affine(t)
         dmu = (self.mu1 - self.mu0) / self.T
         dM = (self.T_map - np.eye(self.dim)) / self.T
-        if self.abstraction == "variance":
-            return np.r_[dmu, 2 * M[0, 0] * dM[0, 0] * self.S0]
-        dS = dM @ self.S0 @ M + M @ self.S0 @ dM
-        return pack(dmu, dS, "covariance")
+        return self.abstraction.pack_spread(dmu, self.abstraction.moved_spread_rate(self.S0, M, dM))
 
     def energy(self, n_robots):
         return geodesic_energy(self.g0, self.g1, self.T, n_robots, self.dim, self.abstraction)

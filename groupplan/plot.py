@@ -1,7 +1,7 @@
-"""Figures: robots with their enclosing circle or ellipse, the workspace, g(t) and margins.
+"""Figures: robots with their enclosing circle or ellipse, the workspace, g(t) and the margins.
 
 Built on ``matplotlib.figure.Figure`` (no pyplot, no GUI backend): safe headless, never shows a
-window, and each function returns the figure it made.
+window, and each function returns the figure it made. Lengths in metres, times in seconds.
 """
 
 import numpy as np
@@ -14,13 +14,13 @@ def enclosure_outline(mu, S, rho, abstraction, num=180):
     """Outline (num, 2) of ``{mu + x : x^T Sigma^{-1} x <= rho}`` (or the circle ``sqrt(rho sigma)``)."""
     th = np.linspace(0, 2 * np.pi, num)
     circle = np.column_stack([np.cos(th), np.sin(th)])
-    if abstraction == "variance":
-        return mu + np.sqrt(rho * float(S)) * circle
+    if np.ndim(S) == 0:
+        return np.asarray(mu)[:2] + np.sqrt(rho * float(S)) * circle
     L = np.linalg.cholesky(np.asarray(S)[:2, :2])
-    return mu[:2] + np.sqrt(rho) * circle @ L.T
+    return np.asarray(mu)[:2] + np.sqrt(rho) * circle @ L.T
 
 
-def draw_enclosure(ax, mu, S, rho, abstraction, **style):
+def draw_enclosure(ax, mu, S, rho, abstraction=None, **style):
     xy = enclosure_outline(np.asarray(mu), S, rho, abstraction)
     return ax.plot(xy[:, 0], xy[:, 1], **style)
 
@@ -30,142 +30,178 @@ def draw_polygons(ax, polygons, **style):
 
     style = {"facecolor": "0.75", "edgecolor": "0.3", **style}
     for poly in polygons:
-        ax.add_patch(Polygon(np.asarray(poly), closed=True, **style))
+        ax.add_patch(Polygon(np.asarray(getattr(poly, "vertices", poly)), closed=True, **style))
 
 
 def draw_discs(ax, discs, **style):
     from matplotlib.patches import Circle
 
     style = {"facecolor": "0.75", "edgecolor": "0.3", **style}
-    for centre, radius in discs:
+    for disc in discs:
+        centre, radius = (disc.centre, disc.radius) if hasattr(disc, "centre") else disc
         ax.add_patch(Circle(centre, radius, **style))
 
 
-def draw_workspace(ax, cells=(), obstacles=(), discs=(), reference=None, span=(0.0, 1.0)):
-    """Corridor cells (light), obstacles (grey) and the reference's mean path (dotted)."""
+def draw_workspace(ax, workspace=None, *, cells=(), obstacles=(), discs=(), reference=None, span=(0.0, 1.0)):
+    """Bounds (outline), corridor cells (light), obstacles (grey) and the planned mean path (dotted)."""
+    if workspace is not None:
+        b = workspace.bounds.vertices
+        ax.plot(*np.vstack([b, b[:1]]).T, color="0.3", lw=1.0, label="workspace bounds")
+        cells, obstacles, discs = workspace.cells, workspace.polygons, workspace.discs
     for poly in cells:
-        p = np.asarray(poly)
+        p = np.asarray(getattr(poly, "vertices", poly))
         ax.fill(p[:, 0], p[:, 1], facecolor="#eef5ff", edgecolor="#9bb8e0", lw=0.8, zorder=0)
     draw_polygons(ax, obstacles, zorder=1)
     draw_discs(ax, discs, zorder=1)
     if reference is not None:
-        path = np.array([reference(t)[:2] for t in np.linspace(span[0], span[1], 200)])
+        path = np.asarray(reference.sample(np.linspace(span[0], span[1], 200)) if hasattr(reference, "sample")
+                          else [reference(t) for t in np.linspace(span[0], span[1], 200)])
         ax.plot(path[:, 0], path[:, 1], ":", color="0.4", lw=1, label="planned mean")
 
 
-def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells=(), title=None,
-                    reference=None, figsize=(8, 6.5)):
-    """Robots at ``count`` evenly spaced control instants with their enclosing sets.
+def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells=(), title=None, reference=None,
+                    workspace=None, target=None, figsize=(8, 6.5)):
+    """Robots at ``count`` evenly spaced control instants (each labelled with its time) with their
+    enclosing sets; start and goal marked; stuck robots as red crosses, lost ones in grey.
 
     Parameters
     ----------
     result : SimulationResult
     rhos : dict of label -> rho, optional
         Enclosing sets to draw around the realised (mu, Sigma); default the run's own rho.
-    obstacles : sequence of (k, 2) polygons
-    discs : sequence of (centre, radius)
-    cells : sequence of (k, 2) polygons
-        Free-space cells (corridor), drawn as light outlines.
-    reference : callable t -> g_d, optional
+    workspace : Workspace, optional
+        Drawn with its bounds, cells and obstacles (else ``obstacles``, ``discs``, ``cells``).
+    target : Target, optional
+        Its mean is marked as the goal.
+    reference : Plan or callable t -> g_d, optional
         Drawn as the dotted path of the planned mean.
     """
     from matplotlib.figure import Figure
 
-    from .abstraction import unpack
-
     fig = Figure(figsize=figsize, layout="constrained")
     ax = fig.add_subplot()
-    d = result.positions.shape[2]
-    rhos = rhos or {f"{result.bound} (rho = {result.rho:.2f})": result.rho}
+    ab = result.abstraction
+    rhos = rhos or {f"{result.bound} set (rho = {result.rho:.2f})": result.rho}
     idx = np.unique(np.linspace(0, result.t.size - 1, count).round().astype(int))
     colours = ["tab:red", "tab:blue", "tab:green", "tab:purple"]
-    draw_workspace(ax, cells, obstacles, discs, reference, (result.t[0], result.t[-1]))
+    draw_workspace(ax, workspace, cells=cells, obstacles=obstacles, discs=discs, reference=reference,
+                   span=(result.t[0], result.t[-1]))
+    ids = result.robot_ids
+    stuck = result.stuck[ids] if result.stuck.size else np.zeros(ids.size, bool)
+    lost = ~result.present[ids]
     shade = np.linspace(0.35, 1.0, idx.size)
     for j, k in enumerate(idx):
-        mu, S = unpack(result.g[k], d, result.abstraction)
-        ax.scatter(result.positions[k, :, 0], result.positions[k, :, 1], s=9, color=(0, 0, 0, shade[j]),
-                   zorder=3, label="robots" if j == 0 else None)
+        mu, S = ab.unpack(result.g[k])
+        pos = result.positions[k]
+        ok = ~(stuck | lost)
+        ax.scatter(pos[ok, 0], pos[ok, 1], s=9, color=(0, 0, 0, shade[j]), zorder=3, label="robots" if j == 0 else None)
         for c, (label, rho) in enumerate(rhos.items()):
-            draw_enclosure(ax, mu, S, rho, result.abstraction, color=colours[c % 4], lw=1.1,
-                           ls="-" if c == 0 else "--", label=label if j == 0 else None)
+            draw_enclosure(ax, mu, S, rho, ab, color=colours[c % 4], lw=1.1, ls="-" if c == 0 else "--",
+                           label=label if j == 0 else None)
+        ax.annotate(f"t = {result.t[k]:.2f} s", mu[:2], textcoords="offset points", xytext=(0, 8), fontsize=7,
+                    ha="center", color="0.25")
+    last = result.positions[-1]
+    if stuck.any():
+        ax.scatter(last[stuck, 0], last[stuck, 1], marker="x", color="red", s=25, zorder=4, label="stuck robots")
+    if lost.any():
+        ax.scatter(last[lost, 0], last[lost, 1], marker="o", facecolor="none", edgecolor="0.5", s=25, zorder=4,
+                   label="lost robots")
+    mu0 = ab.unpack(result.g[0])[0]
+    ax.plot(*mu0[:2], "s", color="tab:green", ms=7, zorder=5, label="start")
+    if target is not None and target.mu is not None:
+        ax.plot(*target.mu, "*", color="tab:orange", ms=12, zorder=5, label="goal")
     ax.set_aspect("equal")
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
     ax.legend(loc="best", fontsize=8)
     if title:
         ax.set_title(title)
     return fig
 
 
-def group_state_figure(result, reference=None, *, figsize=(10, 6)):
-    """g(t) against g_d(t), the energy spent, and the containment margin over time."""
+def group_state_figure(result, reference=None, *, separation=None, figsize=(11, 7)):
+    """g(t) against g_d(t), the energy spent, and the margins: containment (relative, on its own
+    axis so that a margin sitting on zero is visible), free-space clearance and the closest pair."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=figsize, layout="constrained")
     axes = fig.subplots(2, 2)
-    d = result.positions.shape[2]
-    n = result.g.shape[1]
-    names = ["mu_x", "mu_y", "mu_z"][:d] + (["sigma"] if result.abstraction == "variance" else
-                                             [f"S{j + 1}{k + 1}" for j in range(d) for k in range(j, d)])
-    ax = axes[0, 0]
+    ab = result.abstraction
+    d, n = ab.dim, ab.size
+    names = ab.component_names()
+    ax, ax2 = axes[0, 0], axes[0, 1]
     for c in range(d):
         ax.plot(result.t, result.g[:, c], label=names[c])
-    ax2 = axes[0, 1]
     for c in range(d, n):
         ax2.plot(result.t, result.g[:, c], label=names[c])
     if reference is not None:
-        gd = np.array([reference(t) for t in result.t])
+        gd = reference.sample(result.t) if hasattr(reference, "sample") else np.array([reference(t) for t in result.t])
         for c in range(n):
             (ax if c < d else ax2).plot(result.t, gd[:, c], "k:", lw=1)
-    ax.set_title("mean (dotted: reference)")
-    ax2.set_title("spread (dotted: reference)")
+    ax.set_title("mean [m] (dotted: plan)")
+    ax2.set_title("spread [m^2] (dotted: plan)")
     ax.legend(fontsize=8)
     ax2.legend(fontsize=8)
     axes[1, 0].plot(result.t, result.energy)
-    axes[1, 0].set_title("energy spent, integral sum |u_i|^2 dt")
+    axes[1, 0].set_title("energy spent, integral sum |u_i|^2 dt [m^2/s]")
     ax3 = axes[1, 1]
-    ax3.plot(result.step_t, result.margin, label=f"containment margin ({result.bound}, relative)")
-    if result.monitor is not None and np.isfinite(result.monitor).any():
-        ax3.plot(result.step_t, result.monitor, label="worst robot's free-space clearance")
+    clearance = result.monitors.get("free space")
+    if clearance is not None:
+        ax3.plot(result.step_t, clearance, label="worst robot's free-space clearance [m]")
+    sep = result.monitors.get("separation")
+    if sep is not None and separation is not None:
+        ax3.plot(result.step_t, sep + separation, label=f"closest pair [m] (>= {separation:g})")
+        ax3.axhline(separation, color="tab:orange", lw=0.8, ls="--")
     ax3.axhline(0, color="k", lw=0.8)
     ax3.set_title("margins (> 0: safe)")
-    ax3.legend(fontsize=8)
+    ax4 = ax3.twinx()
+    ax4.plot(result.step_t, result.margin, color="tab:red", lw=1, label=f"containment margin ({result.bound}, right axis)")
+    span = max(float(np.abs(result.margin).max()), 1e-12)
+    ax4.set_ylim(-1.2 * span, 1.2 * span)
+    ax4.set_ylabel("containment margin (relative)")
+    lines = ax3.get_legend_handles_labels()
+    lines2 = ax4.get_legend_handles_labels()
+    ax3.legend(lines[0] + lines2[0], lines[1] + lines2[1], fontsize=7, loc="best")
     for a in axes.ravel():
-        a.set_xlabel("t")
+        a.set_xlabel("t [s]")
     return fig
 
 
-def animation(result, path, *, frames=40, fps=10, obstacles=(), discs=(), cells=(), reference=None, dpi=80):
-    """Write a GIF of the robots and their enclosing set (matplotlib's Pillow writer: no ffmpeg)."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
+def animation(result, path, *, frames=40, fps=10, reference=None, workspace=None, dpi=80):
+    """Write a GIF of the robots and their enclosing set (Pillow, no ffmpeg). Only the robots, the
+    outline and the time are redrawn from frame to frame."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from PIL import Image
 
-    from .abstraction import unpack
-
-    fig = Figure(figsize=(7, 5.5), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = Figure(figsize=(7, 5.5), layout="constrained", dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot()
-    d = result.positions.shape[2]
-    draw_workspace(ax, cells, obstacles, discs, reference, (result.t[0], result.t[-1]))
-    allpos = result.positions.reshape(-1, d)
+    ab = result.abstraction
+    draw_workspace(ax, workspace, reference=reference, span=(result.t[0], result.t[-1]))
+    allpos = result.positions.reshape(-1, ab.dim)
     pad = 0.1 * np.ptp(allpos, axis=0).max() + 1.0
     ax.set_xlim(allpos[:, 0].min() - pad, allpos[:, 0].max() + pad)
     ax.set_ylim(allpos[:, 1].min() - pad, allpos[:, 1].max() + pad)
     ax.set_aspect("equal")
-    dots = ax.scatter(result.positions[0, :, 0], result.positions[0, :, 1], s=8, color="k", zorder=3)
-    (outline,) = ax.plot([], [], color="tab:red", lw=1.2)
-    title = ax.set_title("")
-    idx = np.unique(np.linspace(0, result.t.size - 1, frames).round().astype(int))
-
-    def update(k):
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    dots = ax.scatter(result.positions[0, :, 0], result.positions[0, :, 1], s=8, color="k", zorder=3, animated=True)
+    (outline,) = ax.plot([], [], color="tab:red", lw=1.2, animated=True)
+    label = ax.text(0.02, 0.96, "", transform=ax.transAxes, animated=True)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for k in np.unique(np.linspace(0, result.t.size - 1, frames).round().astype(int)):
+        canvas.restore_region(background)
         dots.set_offsets(result.positions[k, :, :2])
-        mu, S = unpack(result.g[k], d, result.abstraction)
-        xy = enclosure_outline(mu, S, result.rho, result.abstraction)
+        mu, S = ab.unpack(result.g[k])
+        xy = enclosure_outline(mu, S, result.rho, ab)
         outline.set_data(xy[:, 0], xy[:, 1])
-        title.set_text(f"t = {result.t[k]:.2f}")
-        return dots, outline, title
-
-    anim = FuncAnimation(fig, update, frames=idx, blit=False)
-    anim.save(str(path), writer=PillowWriter(fps=fps), dpi=dpi)
+        label.set_text(f"t = {result.t[k]:.2f} s")
+        for artist in (dots, outline, label):
+            ax.draw_artist(artist)
+        canvas.blit(fig.bbox)
+        images.append(Image.frombuffer("RGBA", canvas.get_width_height(), bytes(canvas.buffer_rgba())).convert("P"))
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
     return path

@@ -1,26 +1,45 @@
-"""Mission files (TOML), validated on load against the JSON Schema shipped with the package.
+"""Mission files (TOML): one front end that builds a :class:`~groupplan.Mission`.
 
-The schema (``groupplan/problem_schema.json``, :func:`problem_schema`) is the one source of truth
-for the format: unknown keys, wrong types and out-of-range numbers are rejected by ``jsonschema``
-with the key's path. What a schema cannot say (convexity and order of polygons, overlapping
-corridor cells, an initial configuration already outside the free space, a target covariance that
-is not positive definite) is checked here. Every error is one :class:`ProblemFileError` that
-names the file, the key and the problem.
+A file is read only if it is a regular file of at most :data:`MAX_FILE_BYTES` (a FIFO or a device
+is refused before it is opened), decoded as UTF-8 (a byte-order mark is accepted), parsed, then
+checked in three layers, each error one :class:`~groupplan.ProblemFileError` that names the file
+and the key:
+
+1. every number is finite with magnitude <= 1e9 (JSON Schema lets NaN through every range check);
+2. the JSON Schema shipped with the package (``groupplan/problem_schema.json``,
+   :func:`problem_schema`): unknown keys, types (a whole number must be written as one: ``20``,
+   not ``20.0``), ranges and documented size limits;
+3. the mission objects' own validation (convex polygons, overlapping cells, robots inside the
+   free space and not overlapping, positive definite targets, waypoints on knots).
+
+Robots described by a generator (a count in a box or disc, or a grid) are counted before they are
+generated, so an absurd count is refused without allocating it.
 """
 
 import json
+import math
+import os
 import pathlib
+import stat
 import tomllib
-from dataclasses import dataclass, field
 from importlib import resources
 
 import numpy as np
 
-from .abstraction import containment_rho, group_state
-from .errors import DegenerateConfigurationError, InputError, ProblemFileError
-from .geometry import ConvexPolygon, Disc, Workspace, box
+from .errors import InputError, ProblemFileError
+from .geometry import Workspace
+from .mission import MAX_ROBOTS, Constraints, Mission, SolverOptions, Target, TrackingOptions, Waypoint
 
-__all__ = ["Problem", "load_problem", "problem_from_dict", "problem_schema"]
+__all__ = ["Problem", "load_problem", "problem_from_dict", "problem_schema", "MAX_FILE_BYTES", "MAX_DEPTH"]
+
+#: The mission object a problem file builds (the name problem files have always used).
+Problem = Mission
+#: Largest problem file read.
+MAX_FILE_BYTES = 16 * 1024 * 1024
+#: Deepest nesting of tables and arrays accepted (real missions need 4).
+MAX_DEPTH = 16
+#: Largest magnitude of any number in a problem file.
+MAX_NUMBER = 1e9
 
 
 def problem_schema():
@@ -28,76 +47,34 @@ def problem_schema():
     return json.loads(resources.files("groupplan").joinpath("problem_schema.json").read_text())
 
 
-@dataclass
-class Problem:
-    """A validated mission. Built by :func:`load_problem` or :func:`problem_from_dict`.
-
-    Attributes
-    ----------
-    q0 : (N, 2) ndarray
-        Initial robot positions.
-    abstraction : {"covariance", "variance"}
-    robot_radius : float
-    T : float or None
-        Fixed horizon; None when free (then ``T_bounds``).
-    T_bounds : (float, float) or None
-    target : dict
-        ``mu`` (2,) and ``Sigma`` (2, 2) / ``sigma`` when a state is given, ``region`` a ConvexPolygon.
-    waypoints : list of dict
-        ``t`` and any of ``mu``, ``Sigma``/``sigma``, ``region``.
-    workspace : Workspace
-    constraints : dict
-        ``bound``, ``grouping``, ``separation``, ``min_eigenvalue``, ``max_speed`` (None when off).
-    cost : {"energy", "time"}
-    solver : dict
-        ``intervals``, ``max_iter``, ``tol``, ``verbose``.
-    tracking : dict
-        ``control_period``, ``dt``, ``K_mu``, ``k_sigma``.
-    """
-
-    name: str
-    source: str
-    q0: np.ndarray
-    abstraction: str
-    robot_radius: float
-    T: float | None
-    T_bounds: tuple | None
-    target: dict
-    waypoints: list
-    workspace: Workspace
-    constraints: dict
-    cost: str
-    solver: dict
-    tracking: dict
-    description: str = ""
-    raw: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def n_robots(self):
-        return self.q0.shape[0]
-
-    @property
-    def dim(self):
-        return self.q0.shape[1]
-
-    @property
-    def g0(self):
-        return group_state(self.q0, self.abstraction).vector
-
-    @property
-    def rho(self):
-        """Scale of the enclosing set used by the constraints (DESIGN.md sec. 5)."""
-        return containment_rho(self.q0, self.abstraction, self.constraints["bound"])
-
-    def replace(self, **changes):
-        """A copy with some fields replaced (for example another ``q0`` or ``solver``)."""
-        import dataclasses
-
-        return dataclasses.replace(self, **changes)
+def _read_text(path):
+    """The file's text, refusing what is not a regular file of sane size or not UTF-8."""
+    try:
+        info = os.stat(path)
+    except OSError as exc:
+        raise ProblemFileError(f"{path}: cannot read the problem file: {exc.strerror}") from exc
+    if not stat.S_ISREG(info.st_mode):
+        kind = "a directory" if stat.S_ISDIR(info.st_mode) else "not a regular file (a device, FIFO or socket)"
+        raise ProblemFileError(f"{path}: cannot read the problem file: it is {kind}")
+    if info.st_size > MAX_FILE_BYTES:
+        raise ProblemFileError(f"{path}: the problem file is {info.st_size:,} bytes; at most {MAX_FILE_BYTES:,} "
+                               f"(a documented limit)")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ProblemFileError(f"{path}: cannot read the problem file: {exc.strerror}") from exc
+    if len(data) > MAX_FILE_BYTES:
+        raise ProblemFileError(f"{path}: the problem file is larger than {MAX_FILE_BYTES:,} bytes")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ProblemFileError(f"{path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset {exc.start}); save "
+                               f"the problem file as UTF-8") from exc
 
 
 def load_problem(path):
-    """Read, validate and build a :class:`Problem` from a TOML mission file.
+    """Read, validate and build a :class:`~groupplan.Mission` from a TOML mission file.
 
     Raises
     ------
@@ -105,28 +82,16 @@ def load_problem(path):
         One error naming the file, the key and what is wrong.
     """
     path = pathlib.Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ProblemFileError(f"{path}: cannot read the problem file: {exc.strerror}") from exc
+    text = _read_text(path)
+    if not text.strip():
+        raise ProblemFileError(f"{path}: the problem file is empty")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProblemFileError(f"{path}: not valid TOML: {exc}") from exc
+    except RecursionError as exc:
+        raise ProblemFileError(f"{path}: tables or arrays nested too deeply (at most {MAX_DEPTH} levels)") from exc
     return problem_from_dict(data, source=str(path))
-
-
-def _describe(schema, path):
-    """The description of the schema node at a document path (for error messages)."""
-    node = schema
-    for part in path:
-        if isinstance(part, int):
-            node = node.get("items", {})
-        else:
-            node = node.get("properties", {}).get(part, {})
-        if "$ref" in node:
-            node = schema["$defs"][node["$ref"].split("/")[-1]]
-    return node.get("description", "")
 
 
 def _key(path_parts):
@@ -136,150 +101,160 @@ def _key(path_parts):
     return out or "(top level)"
 
 
-def problem_from_dict(data, *, source="<dict>"):
-    """Validate a parsed problem (the dict a TOML file gives) and build a :class:`Problem`."""
+def _plain(value, path, depth=0):
+    """A copy of the parsed document with numpy arrays and scalars turned into lists and numbers,
+    every number checked finite and of sane magnitude, and the nesting depth limited."""
+    if depth > MAX_DEPTH:
+        raise InputError(f"{_key(path)}: nested too deeply (at most {MAX_DEPTH} levels)", key=_key(path))
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "c":
+            raise InputError(f"{_key(path)}: must be real; got complex values", key=_key(path))
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, dict):
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                raise InputError(f"{_key(path)}: keys must be strings; got {k!r}", key=_key(path))
+            out[k] = _plain(v, [*path, k], depth + 1)
+        return out
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, [*path, i], depth + 1) for i, v in enumerate(value)]
+    if isinstance(value, complex):
+        raise InputError(f"{_key(path)}: must be real; got {value!r}", key=_key(path))
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise InputError(f"{_key(path)}: must be a finite number; got {value}", key=_key(path))
+        if abs(value) > MAX_NUMBER:
+            raise InputError(f"{_key(path)}: must have magnitude <= {MAX_NUMBER:g}; got {value:g}", key=_key(path))
+    return value
+
+
+def _validator():
     import jsonschema
 
-    validator = jsonschema.Draft202012Validator(problem_schema())
-    errors = sorted(validator.iter_errors(data), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
-    if errors:
-        # an unknown key is the likeliest mistake (a typo) and explains the others: report it first
-        unknown = [e for e in errors if e.validator == "additionalProperties"]
-        err = unknown[0] if unknown else jsonschema.exceptions.best_match(errors)
-        msg = err.message
-        if err.validator == "additionalProperties":
-            msg = msg.replace("Additional properties are not allowed", "unknown key(s)")
-        if err.validator in ("oneOf", "anyOf", "not"):
-            keys = sorted(err.instance) if isinstance(err.instance, dict) else err.instance
-            described = _describe(problem_schema(), list(err.absolute_path))
-            msg = f"this combination of keys is not allowed: {keys}" + (f"; expected: {described}" if described else "")
-        raise ProblemFileError(f"{source}: {_key(err.absolute_path)}: {msg}")
+    base = jsonschema.Draft202012Validator
+    # a whole number must be written as one: JSON Schema's "integer" also accepts 20.0
+    checker = base.TYPE_CHECKER.redefine(
+        "integer", lambda _checker, inst: isinstance(inst, int) and not isinstance(inst, bool))
+    return jsonschema.validators.extend(base, type_checker=checker)(problem_schema())
 
-    def fail(key, problem):
-        raise ProblemFileError(f"{source}: {key}: {problem}")
 
-    def polygon(verts, key):
-        try:
-            return ConvexPolygon(verts, name=key)
-        except InputError as exc:
-            fail(key, str(exc).split(": ", 1)[1])
+def _describe(schema, path):
+    """The description of the schema node at a document path (for error messages)."""
+    node = schema
+    for part in path:
+        node = node.get("items", {}) if isinstance(part, int) else node.get("properties", {}).get(part, {})
+        if "$ref" in node:
+            node = schema["$defs"][node["$ref"].split("/")[-1]]
+    return node.get("description", "")
 
-    # ---- robots
-    rob = data["robots"]
+
+def _schema_error(data, source):
+    import jsonschema
+
+    errors = sorted(_validator().iter_errors(data), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
+    if not errors:
+        return None
+    # an unknown key is the likeliest mistake (a typo) and explains the others: report it first
+    unknown = [e for e in errors if e.validator == "additionalProperties"]
+    err = unknown[0] if unknown else jsonschema.exceptions.best_match(errors)
+    msg = err.message
+    if len(msg) > 300:
+        msg = msg[:300] + "..."
+    if err.validator == "additionalProperties":
+        msg = msg.replace("Additional properties are not allowed", "unknown key(s)")
+    if err.validator in ("oneOf", "anyOf", "not"):
+        keys = sorted(err.instance) if isinstance(err.instance, dict) else err.instance
+        described = _describe(problem_schema(), list(err.absolute_path))
+        msg = f"this combination of keys is not allowed: {keys}" + (f"; expected: {described}" if described else "")
+    if err.validator == "maxLength":
+        msg = f"at most {err.validator_value:,} characters (a documented limit); got {len(err.instance):,}"
+    return ProblemFileError(f"{source}: {_key(err.absolute_path)}: {msg}")
+
+
+def _robot_positions(rob):
+    """Initial positions from the robots table (generators counted before they run)."""
     if "positions" in rob:
         if len({len(p) for p in rob["positions"]}) != 1:
-            fail("robots.positions", "every position must have the same number of coordinates")
+            raise InputError("robots.positions: every position must have the same number of coordinates",
+                             key="robots.positions")
         q0 = np.asarray(rob["positions"], dtype=float)
-    elif "grid" in rob:
+        if q0.shape[1] != 2:
+            raise InputError(f"robots.positions: planning is planar: positions must be (x, y); got {q0.shape[1]} "
+                             f"coordinates", key="robots.positions")
+        return q0
+    if "grid" in rob:
         gcfg = rob["grid"]
         nx, ny = gcfg["shape"]
+        if nx * ny > MAX_ROBOTS:
+            raise InputError(f"robots.grid.shape: {nx} x {ny} = {nx * ny:,} robots; at most {MAX_ROBOTS:,} (a "
+                             f"documented limit)", key="robots.grid.shape")
         xs, ys = np.meshgrid(np.arange(nx) * gcfg["spacing"], np.arange(ny) * gcfg["spacing"])
         q0 = np.column_stack([xs.ravel(), ys.ravel()]) + np.asarray(gcfg["origin"], float)
         if gcfg.get("jitter", 0) > 0:
             q0 = q0 + np.random.default_rng(rob.get("seed", 0)).uniform(-gcfg["jitter"], gcfg["jitter"], q0.shape)
-    else:
-        rng = np.random.default_rng(rob["seed"])
-        n = rob["count"]
-        if "box" in rob:
-            (x0, x1), (y0, y1) = rob["box"]
-            if not (x0 < x1 and y0 < y1):
-                fail("robots.box", f"must be [[xmin, xmax], [ymin, ymax]] with min < max; got {rob['box']}")
-            q0 = np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
-        else:
-            c, r = np.asarray(rob["disc"]["center"], float), rob["disc"]["radius"]
-            rad = r * np.sqrt(rng.uniform(0, 1, n))
-            th = rng.uniform(0, 2 * np.pi, n)
-            q0 = c + np.column_stack([rad * np.cos(th), rad * np.sin(th)])
-    if q0.shape[1] != 2:
-        fail("robots.positions", f"planning is planar: positions must be (x, y); got {q0.shape[1]} coordinates")
-    abstraction = data["abstraction"]
-    try:
-        group_state(q0, abstraction)
-    except DegenerateConfigurationError as exc:
-        fail("robots", str(exc))
-    radius = float(data.get("robot_radius", 0.0))
+        return q0
+    rng = np.random.default_rng(rob["seed"])
+    n = rob["count"]
+    if "box" in rob:
+        (x0, x1), (y0, y1) = rob["box"]
+        if not (x0 < x1 and y0 < y1):
+            raise InputError(f"robots.box: must be [[xmin, xmax], [ymin, ymax]] with min < max; got {rob['box']}",
+                             key="robots.box")
+        return np.column_stack([rng.uniform(x0, x1, n), rng.uniform(y0, y1, n)])
+    c, r = np.asarray(rob["disc"]["center"], float), rob["disc"]["radius"]
+    rad = r * np.sqrt(rng.uniform(0, 1, n))
+    th = rng.uniform(0, 2 * np.pi, n)
+    return c + np.column_stack([rad * np.cos(th), rad * np.sin(th)])
 
-    # ---- horizon
-    hz = data["horizon"]
-    if "T" in hz:
-        T, T_bounds = float(hz["T"]), None
-    else:
-        if not hz["T_min"] < hz["T_max"]:
-            fail("horizon", f"T_min must be < T_max; got {hz['T_min']} and {hz['T_max']}")
-        T, T_bounds = None, (float(hz["T_min"]), float(hz["T_max"]))
 
-    # ---- workspace
+def mission_from_document(data):
+    """Build a Mission from a schema-valid document (raises InputError with the key)."""
+    rob = data["robots"]
+    q0 = _robot_positions(rob)
     ws = data["workspace"]
-    (x0, x1), (y0, y1) = ws["bounds"]
-    if not (x0 < x1 and y0 < y1):
-        fail("workspace.bounds", f"must be [[xmin, xmax], [ymin, ymax]] with min < max; got {ws['bounds']}")
-    cells = [polygon(c, f"workspace.corridor[{k}]") for k, c in enumerate(ws.get("corridor", []))]
-    for k in range(len(cells) - 1):
-        centre, r_in = cells[k].intersection_centroid(cells[k + 1])
-        if centre is None:
-            fail(f"workspace.corridor[{k + 1}]", f"does not overlap cell {k}: consecutive cells must overlap")
-    discs = [Disc(np.asarray(d["center"], float), float(d["radius"]), name=f"workspace.discs[{k}]")
-             for k, d in enumerate(ws.get("discs", []))]
-    polys = [polygon(p, f"workspace.polygons[{k}]") for k, p in enumerate(ws.get("polygons", []))]
-    workspace = Workspace(bounds=box(x0, x1, y0, y1, "workspace.bounds"), cells=cells, discs=discs, polygons=polys)
-    clearance = workspace.clearance(q0, radius)
-    if clearance.min() < 0:
-        i = int(np.argmin(clearance))
-        fail("robots", f"initial configuration already outside the free space: robot {i} at "
-                       f"{np.round(q0[i], 6).tolist()} (radius {radius}) is {-clearance[i]:.4g} outside "
-                       f"the corridor/bounds or inside an obstacle")
+    workspace = Workspace(bounds=ws["bounds"], corridor=ws.get("corridor", []),
+                          discs=[{"center": d["center"], "radius": d["radius"]} for d in ws.get("discs", [])],
+                          polygons=ws.get("polygons", []))
+    hz = data["horizon"]
+    T = hz.get("T")
+    T_bounds = (hz["T_min"], hz["T_max"]) if "T_min" in hz else None
+    solver = SolverOptions(**data.get("solver", {}))
+    return Mission(
+        q0, Target(**data["target"]), T, workspace, abstraction=data["abstraction"],
+        constraints=Constraints(**data.get("constraints", {})),
+        waypoints=[Waypoint(**w, name=f"waypoints[{k}]") for k, w in enumerate(data.get("waypoints", []))],
+        robot_radius=data.get("robot_radius", 0.0), cost=data.get("cost", "energy"), T_bounds=T_bounds,
+        solver=solver, tracking=TrackingOptions(**data.get("tracking", {})), name=data.get("name", "mission"),
+        description=data.get("description", ""), robots_spec=None if "positions" in rob else dict(rob))
 
-    # ---- target and waypoints
-    def state(entry, key):
-        out = {}
-        if "mu" in entry:
-            out["mu"] = np.asarray(entry["mu"], float)
-        if abstraction == "variance" and "Sigma" in entry:
-            fail(f"{key}.Sigma", "the variance abstraction takes sigma (a number), not Sigma")
-        if abstraction == "covariance" and "sigma" in entry:
-            fail(f"{key}.sigma", "the covariance abstraction takes Sigma (a 2x2 matrix), not sigma")
-        if "sigma" in entry:
-            out["sigma"] = float(entry["sigma"])
-        if "Sigma" in entry:
-            S = np.asarray(entry["Sigma"], float)
-            if not np.allclose(S, S.T) or np.linalg.eigvalsh(0.5 * (S + S.T))[0] <= 0:
-                fail(f"{key}.Sigma", f"must be symmetric positive definite; got {S.tolist()}")
-            out["Sigma"] = 0.5 * (S + S.T)
-        if "region" in entry:
-            out["region"] = polygon(entry["region"], f"{key}.region")
-        return out
 
-    target = state(data["target"], "target")
-    if "mu" in target and ("sigma" not in target and "Sigma" not in target) and "region" not in target:
-        fail("target", f"a target mean needs its spread too: give {'sigma' if abstraction == 'variance' else 'Sigma'}, or a region")
-    if T is None and data.get("cost", "energy") != "time":
-        fail("horizon", "a free horizon (T_min, T_max) needs cost = \"time\"")
-    if data.get("cost") == "time" and "max_speed" not in data.get("constraints", {}):
-        fail("constraints.max_speed", "minimum-time planning needs a speed limit (constraints.max_speed)")
-    solver = {"intervals": 40, "max_iter": 3000, "tol": 1e-8, "verbose": False, **data.get("solver", {})}
-    waypoints = []
-    for k, w in enumerate(data.get("waypoints", [])):
-        wp = {"t": float(w["t"]), **state(w, f"waypoints[{k}]")}
-        if T is None:
-            fail(f"waypoints[{k}]", "waypoints need a fixed horizon T")
-        if not wp["t"] < T:
-            fail(f"waypoints[{k}].t", f"must lie inside (0, T = {T}); got {wp['t']}")
-        knot = wp["t"] / T * solver["intervals"]  # checked again in plan() when intervals is overridden
-        if abs(knot - round(knot)) > 1e-9:
-            fail(f"waypoints[{k}].t", f"must fall on a knot: a multiple of T/intervals = {T / solver['intervals']:.6g}; got {wp['t']}")
-        waypoints.append(wp)
+def problem_from_dict(data, *, source="<dict>"):
+    """Validate a parsed problem (the dict a TOML file gives; numpy arrays are accepted) and build
+    a :class:`~groupplan.Mission`.
 
-    constraints = {"bound": "invariant", "grouping": None, "separation": None, "min_eigenvalue": None,
-                   "max_speed": None, **data.get("constraints", {})}
-    tracking = {"control_period": 0.01, "dt": None, "K_mu": 2.0, "k_sigma": 2.0, **data.get("tracking", {})}
-    problem = Problem(
-        name=data.get("name", pathlib.Path(source).stem), source=source, q0=q0, abstraction=abstraction,
-        robot_radius=radius, T=T, T_bounds=T_bounds, target=target, waypoints=waypoints, workspace=workspace,
-        constraints=constraints, cost=data.get("cost", "energy"), solver=solver, tracking=tracking,
-        description=data.get("description", ""), raw=data)
-    sep, grp = constraints["separation"], constraints["grouping"]
-    if sep is not None and grp is not None and sep >= grp:
-        fail("constraints", f"separation ({sep}) must be smaller than grouping ({grp})")
-    if sep is not None and sep < 2 * radius:
-        fail("constraints.separation", f"must be >= 2 robot_radius = {2 * radius} so that robots cannot touch; got {sep}")
-    return problem
+    Raises
+    ------
+    ProblemFileError
+        ``"{source}: {key}: {what is wrong}"``, one line.
+    """
+    if not isinstance(data, dict):
+        raise ProblemFileError(f"{source}: a problem is a table (dict) of keys; got {type(data).__name__}")
+    try:
+        plain = _plain(data, [])
+    except InputError as exc:
+        raise ProblemFileError(f"{source}: {exc}", key=exc.key) from exc
+    err = _schema_error(plain, source)
+    if err is not None:
+        raise err
+    if "name" not in plain and source != "<dict>":
+        plain["name"] = pathlib.Path(source).stem
+    try:
+        return mission_from_document(plain)
+    except InputError as exc:
+        key = exc.key
+        msg = str(exc)
+        raise ProblemFileError(f"{source}: {msg}" if key and msg.startswith(key.split("[")[0].split(".")[0])
+                               else f"{source}: {key or '(mission)'}: {msg}", key=key) from exc

@@ -1,22 +1,62 @@
-"""Tracking a plan with N robots: the plan's g_d(t) through the decoupled law (eq. 24-27).
+"""Tracking a plan with N robots, and checking every promise the plan made (eq. 24-27).
 
-``groupplan.track(problem, plan)`` runs the closed loop of :func:`groupplan.simulate` with the
-plan as reference and the problem's gains, and measures what the plan promised: the realised
-energy against ``plan.energy``, and every robot's clearance from the free space's boundary at
-every integration step.
+``groupplan.track(mission, plan)`` runs the closed loop of :func:`groupplan.simulate` with the
+plan as reference and the mission's gains, and checks at every integration step what the plan
+promised: every robot inside the free space, the separation, the containment invariant, the
+speed limit, the target reached, no robot lost, and (for an exact run) the planned energy.
+A promise that broke is reported with how many robots, the worst value and when
+(:attr:`TrackResult.promises`); :attr:`TrackResult.passed` is False then, faults or not.
+
+Exact by default: unless the mission or the caller fixes the control period, it is the largest
+period <= 0.01 s that divides the plan's knot spacing, so the robots' held velocities change only
+at knots and the planned motion is realised exactly.
 """
 
-import warnings
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .abstraction import _moments
+from ._validate import as_positive
 from .behaviors import Gains, Track
 from .errors import InputError
-from .simulate import Faults, SimulationResult, simulate
+from .mission import Mission, TrackingOptions
+from .planner import Plan
+from .simulate import Clearance, Faults, Separation, simulate
 
-__all__ = ["TrackResult", "track"]
+__all__ = ["TrackResult", "Promise", "track", "control_period_for", "TARGET_TOLERANCE"]
+
+#: A run reaches its target when the 2-Wasserstein distance between its final group state and the
+#: target (mean and spread together, a length) is within this fraction of the workspace's size.
+TARGET_TOLERANCE = 1e-3
+
+
+@dataclass
+class Promise:
+    """One promise of a plan, checked on a run: kept or broken, with the worst value and when."""
+
+    name: str
+    kept: bool
+    worst: float
+    limit: float
+    t: float = math.nan
+    count: int = 0
+    detail: str = ""
+
+    def line(self):
+        """One line: ``free space broken: 10 robots outside, worst -1.07 at t = 1.23 (robot 4 ...)``."""
+        if self.kept:
+            return f"{self.name}: kept (worst {self.worst:.4g}, limit {self.limit:.4g})"
+        when = f" at t = {self.t:.4g}" if math.isfinite(self.t) else ""
+        return f"{self.name} broken: {self.detail}; worst {self.worst:.4g} (limit {self.limit:.4g}){when}"
+
+    def to_dict(self):
+        return {"kept": self.kept, "worst": _num(self.worst), "limit": _num(self.limit), "t": _num(self.t),
+                "count": self.count, "detail": self.detail}
+
+
+def _num(x):
+    return float(x) if math.isfinite(x) else None
 
 
 @dataclass
@@ -26,58 +66,110 @@ class TrackResult:
     Attributes
     ----------
     simulation : SimulationResult
-    energy : float
-        Realised ``integral sum_i |u_i|^2 dt``.
-    plan_energy : float
-    energy_ratio : float
-        ``energy / plan_energy``.
+    plan : Plan
+    energy, plan_energy, energy_ratio : float
+        Realised ``integral sum_i |u_i|^2 dt``, the plan's, and their ratio.
     min_clearance : float
-        Smallest clearance of any robot's disc from the free space's boundary over every robot and
-        every integration step (> 0: all robots always in free space).
+        Smallest clearance of any robot's disc from the free space's boundary, every robot, every
+        integration step (> 0: all robots always in free space).
     robots_outside : int
         How many robots were ever outside the free space.
+    closest_pair : float
+        Smallest distance between two robots over the run (NaN when not monitored).
     min_margin : float
-        Worst containment margin in the enclosing set (:attr:`SimulationResult.min_margin`).
+        Worst containment margin in the enclosing set.
     tracking_error : float
         Largest |g(t) - g_d(t)| over the control instants.
-    snapshot_t : (S,) ndarray
-        Times at which every robot's position was kept.
-    snapshots : (S, N, 2) float32 ndarray
-        Every robot's position at ``snapshot_t`` (``simulation.positions`` holds a subset of the
-        robots at every control instant; this holds all of them at a few instants).
+    target_error : float
+        The 2-Wasserstein distance between the final group state and the target, relative to the
+        workspace's size; for a region, how far the farthest robot is outside it (relative).
+    exact : bool
+        Knots on control instants, velocity hold and no faults: the plan is realised exactly.
+    promises : list of Promise
     """
 
-    simulation: SimulationResult
+    simulation: object
+    plan: Plan
     energy: float
     plan_energy: float
     energy_ratio: float
     min_clearance: float
     robots_outside: int
+    closest_pair: float
     min_margin: float
     tracking_error: float
-    snapshot_t: np.ndarray
-    snapshots: np.ndarray
+    target_error: float
+    exact: bool
+    promises: list = field(default_factory=list)
+
+    @property
+    def passed(self):
+        return all(p.kept for p in self.promises)
+
+    @property
+    def broken(self):
+        return [p for p in self.promises if not p.kept]
+
+    @property
+    def snapshot_t(self):
+        return self.simulation.snapshot_t
+
+    @property
+    def snapshots(self):
+        return self.simulation.snapshots
+
+    def summary(self):
+        """JSON-ready figures of the run and its promises."""
+        sim = self.simulation
+        return {"passed": self.passed, "energy": self.energy, "plan_energy": self.plan_energy,
+                "energy_ratio": self.energy_ratio, "min_clearance": self.min_clearance,
+                "robots_outside": self.robots_outside, "closest_pair": _num(self.closest_pair),
+                "min_margin": self.min_margin, "tracking_error": self.tracking_error,
+                "target_error": self.target_error, "exact": self.exact, "control_period": sim.control_period,
+                "dt": sim.dt, "hold": sim.hold, "faults": sim.faults.to_dict(),
+                "promises": {p.name: p.to_dict() for p in self.promises}}
+
+    def __repr__(self):
+        state = "passed" if self.passed else "BROKEN: " + ", ".join(p.name for p in self.broken)
+        return (f"TrackResult({state}, energy_ratio={self.energy_ratio:.6f}, min_clearance={self.min_clearance:.4g}, "
+                f"robots_outside={self.robots_outside}, Tc={self.simulation.control_period:g}, exact={self.exact})")
 
 
-def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=None, integrator="rk4",
+def control_period_for(plan, configured=TrackingOptions.DEFAULT_PERIOD):
+    """The largest control period <= ``configured`` that divides every knot spacing of the plan."""
+    h = np.diff(plan.times)
+    base = float(h.min())
+    if np.abs(h / base - np.round(h / base)).max() > 1e-9:
+        return configured  # knots not on one grid (a free horizon never gives this: uniform knots)
+    return base / math.ceil(base / configured - 1e-9)
+
+
+def _knots_on_instants(plan, Tc):
+    steps = plan.times / Tc
+    return bool(np.abs(steps - np.round(steps)).max() <= 1e-6)
+
+
+def track(mission, plan, *, control_period=None, dt=None, gains=None, faults=None, integrator="rk4",
           hold="velocity", record=None, snapshots=11, progress=None):
-    """Track ``plan`` with the problem's robots under the decoupled law.
+    """Track ``plan`` with the mission's robots under the decoupled law, checking its promises.
 
     Parameters
     ----------
-    problem : Problem
+    mission : Mission
     plan : Plan
-    control_period, dt : float, optional, keyword-only
-        Default: the problem's ``tracking`` settings (dt defaults to control_period / 4).
+        A successful plan of this mission.
+    control_period : float, optional, keyword-only
+        Default: the mission's ``tracking.control_period`` if it fixes one, else the largest
+        period <= 0.01 s that divides the knot spacing (exact tracking).
+    dt : float, optional, keyword-only
+        Integration and monitoring step (default: the mission's, else control period / 4).
     gains : Gains, optional, keyword-only
-        Default: ``K_mu`` and ``k_sigma`` of the problem's ``tracking`` section.
+        Default: ``K_mu`` and ``k_sigma`` of the mission's ``tracking`` section.
     faults : Faults, optional, keyword-only
     integrator : {"rk4", "euler"}, keyword-only
     hold : {"velocity", "group"}, keyword-only
-        Between broadcasts each robot holds its velocity (default: a plan moves every robot at
-        constant velocity between knots, so this is exact when the knots are control instants),
-        or applies the law with the extrapolated g (see :func:`groupplan.simulate`).
-
+        Between broadcasts each robot holds its velocity (default; exact for plans when the knots
+        are control instants), or applies the law with the extrapolated g.
     record : int or sequence of int, optional, keyword-only
         Robots recorded at every control instant (see :func:`groupplan.simulate`).
     snapshots : int, keyword-only
@@ -87,47 +179,116 @@ def track(problem, plan, *, control_period=None, dt=None, gains=None, faults=Non
     -------
     TrackResult
     """
-    if plan.abstraction != problem.abstraction or plan.n_robots != problem.n_robots:
-        raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction!r}; the problem has "
-                         f"{problem.n_robots}, {problem.abstraction!r}")
-    mu0, Sigma0, _ = _moments(problem.q0)
+    if not isinstance(mission, Mission):
+        raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
+    if not isinstance(plan, Plan):
+        raise InputError(f"plan must be a groupplan.Plan; got {type(plan).__name__}")
+    if not plan.success:
+        raise InputError(f"plan has status {plan.status!r}: only a successful plan can be tracked")
+    if plan.abstraction != mission.abstraction or plan.n_robots != mission.n_robots:
+        raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction.name!r}; the mission has "
+                         f"{mission.n_robots}, {mission.abstraction.name!r}")
+    ab = mission.abstraction
+    mu0, Sigma0, _ = ab.moments(mission.q0)
     scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
     if not (np.allclose(plan.mu[0], mu0, atol=1e-9 * scale) and np.allclose(plan.Sigma0, Sigma0, atol=1e-9 * scale)):
-        raise InputError(f"plan starts at mu = {np.round(plan.mu[0], 6).tolist()}, but the problem's robots are at "
+        raise InputError(f"plan starts at mu = {np.round(plan.mu[0], 6).tolist()}, but the mission's robots are at "
                          f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for "
                          f"another configuration")
-    cfg = problem.tracking
-    Tc = float(control_period if control_period is not None else cfg["control_period"])
-    step = dt if dt is not None else (cfg["dt"] if cfg["dt"] is not None else Tc / 4)
+    cfg = mission.tracking
+    if control_period is not None:
+        Tc = as_positive(control_period, "control_period")
+    elif cfg.control_period is not None:
+        Tc = cfg.control_period
+    else:
+        Tc = control_period_for(plan)
+    step = dt if dt is not None else (cfg.dt if cfg.dt is not None and control_period is None else Tc / 4)
     if gains is None:
-        gains = Gains(cfg["K_mu"], cfg["k_sigma"], d=2, abstraction=problem.abstraction)
-    n_per = int(np.ceil(plan.T / Tc - 1e-9))
-    knot_periods = np.diff(plan.times) / Tc
-    if hold == "velocity" and np.abs(knot_periods - np.round(knot_periods)).max() > 1e-6:
-        warnings.warn(f"the plan's knots ({plan.times[1] - plan.times[0]:.6g} apart) are not control instants "
-                      f"(control period {Tc:.6g}): the robots' held velocities change mid-period, and the "
-                      f"feedback corrects the difference; choose a control period that divides the knot spacing "
-                      f"for exact tracking", stacklevel=2)
-    ws, radius = problem.workspace, problem.robot_radius
-    ever_out = np.zeros(problem.n_robots, bool)
+        gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=ab)
+    faults = faults if faults is not None else Faults()
+    n_per = int(math.ceil(plan.T / Tc - 1e-9))
+    tol = mission.workspace.tolerance
+    watch = [Clearance(mission.workspace, mission.robot_radius, mission.n_robots)]
+    sep = mission.constraints.separation
+    if sep is not None:
+        watch.append(Separation(sep, tol))
+    bound = mission.constraints.bound
+    run = simulate(mission.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step, integrator=integrator,
+                   hold=hold, faults=faults, bound="invariant" if bound == "hull" else bound, record=record,
+                   progress=progress, monitors=watch, snapshots=snapshots)
+    exact = hold == "velocity" and not faults.any and _knots_on_instants(plan, Tc)
+    err = float(np.abs(run.g - plan.sample(run.t)).max())
+    target_error, target_detail = _target_error(mission, run)
+    ratio = run.energy_total / plan.energy if plan.energy > 0 else math.nan
+    result = TrackResult(simulation=run, plan=plan, energy=run.energy_total, plan_energy=plan.energy,
+                         energy_ratio=ratio, min_clearance=watch[0].worst, robots_outside=watch[0].count,
+                         closest_pair=(watch[1].worst + sep) if sep is not None else math.nan,
+                         min_margin=run.min_margin, tracking_error=err, target_error=target_error, exact=exact)
+    result.promises = promises(mission, result, watch, target_detail)
+    return result
 
-    snap_t = np.linspace(0.0, n_per * Tc, max(int(snapshots), 0))
-    snaps = np.full((snap_t.size, problem.n_robots, 2), np.nan, dtype=np.float32)
 
-    def clearance(t, q):
-        c = ws.clearance(q, radius)
-        if q.shape[0] == ever_out.size:
-            ever_out[c < 0] = True
-            hit = np.flatnonzero(np.abs(snap_t - t) <= 0.5 * step * (1 - 1e-9))
-            if hit.size:
-                snaps[hit[0]] = q
-        return float(c.min())
+def _target_error(mission, run):
+    """Distance of the final group state from the target, relative to the workspace's size: the
+    2-Wasserstein distance between the two states (mean and spread together, in length units), or
+    how far the farthest robot is outside a target region."""
+    ab, tgt = mission.abstraction, mission.target
+    mu, S = ab.unpack(run.g[-1])
+    extent = mission.workspace.extent
+    parts, detail = [0.0], []
+    if tgt.mu is not None:
+        d2 = float(np.sum((mu - tgt.mu) ** 2))
+        if tgt.spread is not None:
+            d2 += ab.spread_distance2(S, tgt.spread)
+        parts.append(np.sqrt(max(d2, 0.0)) / extent)
+        detail.append(f"final mean {np.round(mu, 6).tolist()} vs {tgt.mu.tolist()}, W2 distance "
+                      f"{np.sqrt(max(d2, 0.0)):.4g} m")
+    if tgt.region is not None:
+        q_end = run.q_final[run.present]
+        out = float(-np.min(tgt.region.signed_clearance(q_end) - mission.robot_radius))
+        parts.append(max(out, 0.0) / extent)
+        detail.append(f"{int(np.sum(tgt.region.signed_clearance(q_end) < mission.robot_radius))} robots outside "
+                      f"{tgt.region.name}")
+    return max(parts), "; ".join(detail)
 
-    run = simulate(problem.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step,
-                   integrator=integrator, hold=hold, faults=faults if faults is not None else Faults(),
-                   bound=problem.constraints["bound"], record=record, progress=progress, monitor=clearance)
-    err = max(float(np.abs(g - plan(t)).max()) for g, t in zip(run.g, run.t))
-    return TrackResult(simulation=run, energy=run.energy_total, plan_energy=plan.energy,
-                       energy_ratio=run.energy_total / plan.energy if plan.energy > 0 else np.nan,
-                       min_clearance=float(np.nanmin(run.monitor)), robots_outside=int(ever_out.sum()),
-                       min_margin=run.min_margin, tracking_error=err, snapshot_t=snap_t, snapshots=snaps)
+
+def promises(mission, result, watch, target_detail=""):
+    """Every promise of the plan, checked on the run."""
+    run = result.simulation
+    c = mission.constraints
+    out = []
+    clear = watch[0]
+    out.append(Promise("free space", clear.worst >= clear.limit, clear.worst, clear.limit, clear.t_worst,
+                       clear.count, f"{clear.count} robots ever outside the free space ({clear.where})"))
+    if c.separation is not None:
+        sep = watch[1]
+        out.append(Promise("separation", sep.worst >= sep.limit, sep.worst, sep.limit, sep.t_worst, sep.count,
+                           f"{sep.count} pairs closer than {c.separation:g} ({sep.where})"))
+    cont = run.summaries["containment"]
+    out.append(Promise("containment", cont["worst"] >= cont["limit"], cont["worst"], cont["limit"], cont["t"],
+                       cont["count"], f"{cont['count']} robots ever outside the enclosing set of scale rho = "
+                                      f"{run.rho:.4g} ({cont['where']})"))
+    if c.max_speed is not None:
+        fast = run.speed_max > c.max_speed * (1 + 1e-6)
+        out.append(Promise("speed", not fast.any(), float(c.max_speed - run.speed_max.max()), 0.0, math.nan,
+                           int(fast.sum()), f"{int(fast.sum())} robots faster than {c.max_speed:g} (fastest "
+                                            f"{run.speed_max.max():.6g})"))
+    if c.grouping is not None and run.positions.shape[1] > 1:
+        from scipy.spatial.distance import pdist
+
+        widest = np.array([pdist(q).max() for q in run.positions])
+        k = int(np.argmax(widest))
+        out.append(Promise("grouping", widest[k] <= c.grouping * (1 + 1e-6), float(c.grouping - widest[k]), 0.0,
+                           float(run.t[k]), int(np.sum(widest > c.grouping * (1 + 1e-6))),
+                           f"widest pair {widest[k]:.6g} > {c.grouping:g} (over the {run.positions.shape[1]} recorded "
+                           f"robots, at the control instants)"))
+    lost = ~run.present
+    out.append(Promise("robots", not lost.any(), -float(lost.sum()), 0.0, math.nan, int(lost.sum()),
+                       f"{int(lost.sum())} robots lost (stopped reporting): {np.flatnonzero(lost)[:10].tolist()}"))
+    out.append(Promise("target", result.target_error <= TARGET_TOLERANCE, -result.target_error, -TARGET_TOLERANCE,
+                       float(run.t[-1]), 0, f"missed the target: {target_detail}"))
+    if result.exact:
+        dev = abs(result.energy_ratio - 1.0)
+        out.append(Promise("energy", dev <= 1e-6, -dev, -1e-6, math.nan, 0,
+                           f"an exact run spent {result.energy_ratio:.9f} of the planned energy"))
+    return out

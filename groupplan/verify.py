@@ -1,23 +1,38 @@
-"""Numerical verification of the paper's claims for a planned and tracked mission.
+"""Numerical verification of a plan against its mission, and of the paper's claims.
 
-``groupplan.verify(problem, plan, run)`` checks, each with its measured figure and a pass/fail
-against a stated tolerance:
+``groupplan.verify(mission, plan, run)`` runs checks that each compare the code with something
+independent and each can fail (every one has a test that breaks it):
 
-* ``qp_vs_closed_form``: at every plan knot and at sampled control instants of the tracked run,
-  the QP ``min sum |u_i|^2 s.t. dphi u = g_dot`` (cvxpy + OSQP, and Clarabel as a second
-  opinion) gives the closed-form velocities and energy (Proposition 1, eq. 13 / 34);
-* ``null_space``: random feasible alternatives ``u* + n``, n in ker(dphi), always cost more, by
-  exactly ``|n|^2`` (u* is orthogonal to the kernel);
-* ``decoupling``: each robot's velocity recomputed from ``(q_i, g, g_dot)`` alone equals the
-  vectorised result (Problem 3);
-* ``full_state_free``: for N <= 20, a CasADi optimal-control problem over all N*d robot
-  coordinates (no abstraction), free space, same start, target and horizon: its energy equals
-  the group plan's and ``N W2^2 / T`` (DESIGN.md sec. 4) — the decoupled law is not just
-  minimum-norm at each instant but optimal over whole motions;
-* ``full_state_constrained``: the same with the mission's own per-robot corridor and obstacle
-  constraints; reports the price of the abstraction (group energy / full-state energy >= 1);
-* ``safety``: the tracked run's worst containment margin, free-space clearance, separation and
-  speed.
+Checks of the plan against the mission (computed from every robot's planned straight segments,
+not from the plan's own group formulas):
+
+* ``plan_target``: the planned robots' moments at T and at every waypoint equal the mission's
+  (or every robot is in the target region);
+* ``plan_free_space``: every robot's segment of every interval lies in the union of the corridor's
+  cells and clear of every obstacle (exact segment tests, every robot);
+* ``plan_separation``: the exact minimum over t of every pair's distance within every interval
+  (certified for large N by :func:`groupplan.pairs.closest_pairs`);
+* ``plan_speed`` and ``plan_grouping``: every robot's speed per interval, every pair at the knots;
+* ``plan_energy``: the robots' own energy ``sum_i sum_j |q_i(t_{j+1}) - q_i(t_j)|^2 / h_j`` equals
+  the plan's.
+
+Checks of the law (Proposition 1, eq. 13 / 34):
+
+* ``qp_vs_closed_form``: the QP (cvxpy + OSQP, Clarabel as a second opinion) gives the closed-form
+  velocities and energy at every plan knot and at sampled instants of the run;
+* ``null_space``: feasible alternatives ``u* + n``, n in ker(dphi), cost exactly |n|^2 more;
+* ``decoupling``: moving every other robot with g fixed leaves a robot's velocity unchanged, and
+  each robot's law from (q_i, g, g_dot) alone (an independent per-robot formula) equals the
+  vectorised one.
+
+Optimality (N <= 20; :mod:`groupplan.fullstate`):
+
+* ``full_state_free``: in free space the optimum over all robot coordinates equals the group
+  plan's energy and N W2^2 / T;
+* ``full_state_constrained``: with the mission's constraints, per robot and exact over intervals,
+  the best full-state motion found; the price of the abstraction is group / full-state (>= 1).
+
+The run (``run``): one check per promise of :func:`groupplan.track`.
 """
 
 import time
@@ -25,15 +40,20 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .abstraction import group_state, jacobian
-from .control import decoupled_velocity, qp_velocity, robot_energy, robot_velocity
+from .control import decoupled_velocity, qp_velocity, robot_energy
+from .errors import InputError
+from .fullstate import FULL_STATE_MAX_ROBOTS, full_state_optimum
+from .mission import Mission
+from .pairs import BRUTE_FORCE_ROBOTS, all_pairs_minimum, closest_pairs
+from .planner import Plan
 
-__all__ = ["Check", "VerificationReport", "verify", "full_state_optimum", "moment_preserving_move"]
+__all__ = ["Check", "VerificationReport", "verify", "moment_preserving_move", "QP_MAX_ROBOTS"]
 
 #: Largest N for which the QP runs on the whole group; above, on a seeded sample of this many.
 QP_MAX_ROBOTS = 2000
-#: Largest N for the full-state optimal-control check.
-FULL_STATE_MAX_ROBOTS = 20
+#: Relative tolerance of the plan's target and waypoints (IPOPT's constraint tolerance is 1e-8 of
+#: the workspace; the moments of the planned robots are recomputed from their positions).
+STATE_TOLERANCE = 1e-6
 
 
 @dataclass
@@ -64,54 +84,45 @@ class VerificationReport:
     def passed(self):
         return all(c.passed for c in self.checks)
 
+    @property
+    def failed(self):
+        return [c for c in self.checks if not c.passed]
+
     def __getitem__(self, name):
         for c in self.checks:
             if c.name == name:
                 return c
         raise KeyError(name)
 
+    def __contains__(self, name):
+        return any(c.name == name for c in self.checks)
+
     def to_dict(self):
         return {c.name: c.to_dict() for c in self.checks}
 
     def table(self):
-        """A readable table, one row per check."""
+        """A readable table, one row per check: the measured value, never only the requirement."""
         rows = [f"{'check':<24} {'measured':>12} {'tolerance':>12}  {'result':<6} detail"]
         for c in self.checks:
-            rows.append(f"{c.name:<24} {c.value:>12.3e} {c.tolerance:>12.1e}  {'pass' if c.passed else 'FAIL':<6} {c.detail}")
+            rows.append(f"{c.name:<24} {c.value:>12.4e} {c.tolerance:>12.1e}  {'pass' if c.passed else 'FAIL':<6} "
+                        f"{c.detail}")
         return "\n".join(rows)
 
-
-def _configurations(problem, plan, run, n_samples):
-    """(label, q, g_dot) at every plan knot and at sampled control instants of the run."""
-    q0 = problem.q0
-    rng = np.random.default_rng(0)
-    if q0.shape[0] > QP_MAX_ROBOTS:
-        q0 = q0[rng.choice(q0.shape[0], QP_MAX_ROBOTS, replace=False)]
-    dev0 = q0 - problem.q0.mean(axis=0)
-    out = []
-    for k, t in enumerate(plan.times[:-1]):
-        mu, Phi = plan.affine(t)
-        out.append((f"knot {k}", mu + dev0 @ Phi.T, plan.rate(t)))
-    if run is not None:
-        sim = run.simulation
-        if sim.positions.shape[1] >= problem.dim + 1:
-            for k in np.unique(np.linspace(0, sim.g_dot_cmd.shape[0] - 1, n_samples).astype(int)):
-                out.append((f"run t = {sim.t[k]:.3g}", sim.positions[k], sim.g_dot_cmd[k]))
-    return out
+    def __repr__(self):
+        return f"VerificationReport({len(self.checks)} checks, {'passed' if self.passed else 'FAILED: ' + ', '.join(c.name for c in self.failed)})"
 
 
-def moment_preserving_move(q, movers, rng):
-    """Move the robots ``movers`` by X -> R X with R orthogonal and R 1 = 1, which keeps their sum
-    and their second moments, hence g, unchanged (up to rounding); a test of decoupling."""
-    q = np.asarray(q, dtype=float)
-    m = len(movers)
-    ones = np.ones(m) / np.sqrt(m)
-    Q, _ = np.linalg.qr(np.column_stack([ones, rng.normal(size=(m, m - 1))]))
-    Q[:, 0] = ones
-    block = np.eye(m)
-    block[1:, 1:] = np.linalg.qr(rng.normal(size=(m - 1, m - 1)))[0]
-    out = q.copy()
-    out[movers] = Q @ block @ Q.T @ q[movers]
+def moment_preserving_move(q, movers, rng, reflections=3):
+    """Move the robots ``movers`` without changing their sum and second moments (hence g): a
+    product of Householder reflections ``I - 2 w w^T / |w|^2`` with ``sum(w) = 0`` acting on the
+    robot index, applied in O(m) each (no m x m matrix)."""
+    out = np.array(q, dtype=float)
+    X = out[movers]
+    for _ in range(reflections):
+        w = rng.normal(size=X.shape[0])
+        w -= w.mean()
+        X = X - (2.0 / (w @ w)) * np.outer(w, w @ X)
+    out[movers] = X
     return out
 
 
@@ -119,320 +130,308 @@ def _rel(a, b):
     return float(np.linalg.norm(a - b) / max(np.linalg.norm(b), 1e-300))
 
 
-def verify(problem, plan, run=None, *, samples=8, full_state=True, qp_tolerance=1e-6, progress=None):
-    """Verify the closed-form law, its optimality and the tracked run's safety.
+def _configurations(mission, plan, run, n_samples):
+    """(label, q, g_dot) at every plan knot and at sampled control instants of the run."""
+    q0 = mission.q0
+    rng = np.random.default_rng(0)
+    idx = rng.choice(q0.shape[0], QP_MAX_ROBOTS, replace=False) if q0.shape[0] > QP_MAX_ROBOTS else slice(None)
+    knots = plan.robot_positions(plan.times[:-1], q0)[:, idx]
+    rates = plan.sample_rates(plan.times[:-1])
+    out = [(f"knot {k}", knots[k], rates[k]) for k in range(plan.K)]
+    if run is not None:
+        sim = run.simulation
+        if sim.positions.shape[1] >= mission.dim + 1:
+            for k in np.unique(np.linspace(0, sim.g_dot_cmd.shape[0] - 1, n_samples).astype(int)):
+                if sim.present[sim.robot_ids].all():
+                    out.append((f"run t = {sim.t[k]:.3g}", sim.positions[k], sim.g_dot_cmd[k]))
+    return out
+
+
+# ----------------------------------------------------------------------------- the plan vs the mission
+def check_target(mission, plan):
+    """The planned robots' moments (from their positions) at T and the waypoints vs the mission."""
+    ab = mission.abstraction
+    extent = mission.workspace.extent
+    worst, where = 0.0, "every state reached"
+    for state, t in [(mission.target, plan.T)] + [(w, w.t) for w in mission.waypoints]:
+        q = plan.robot_positions([t], mission.q0)[0]
+        mu, Sigma, _ = ab.moments(q)
+        errs = []
+        if state.mu is not None:
+            errs.append((float(np.linalg.norm(mu - state.mu)) / extent, f"mean {np.round(mu, 6).tolist()}"))
+        if state.spread is not None:
+            S = ab.spread_of(Sigma)
+            errs.append((float(np.linalg.norm(np.asarray(S) - state.spread) / np.linalg.norm(state.spread)),
+                         f"spread {np.round(np.asarray(S), 6).tolist()}"))
+        if state.region is not None:
+            out = -float(np.min(state.region.signed_clearance(q) - mission.robot_radius))
+            errs.append((max(out, 0.0) / extent, f"a robot {max(out, 0.0):.4g} outside {state.region.name}"))
+        for e, what in errs:
+            if e > worst:
+                worst, where = e, f"{state.name} at t = {t:.4g}: {what}"
+    return Check("plan_target", worst, STATE_TOLERANCE, worst <= STATE_TOLERANCE,
+                 f"planned robots' moments vs the mission: worst relative error {worst:.3g} ({where})")
+
+
+def check_free_space(mission, plan):
+    """Every robot's planned segment of every interval in the free space (exact, per robot)."""
+    knots = plan.robot_positions(plan.times, mission.q0)
+    ws, r = mission.workspace, mission.robot_radius
+    worst_gap, worst_obs, where = 0.0, np.inf, ""
+    bad_robots = set()
+    for j in range(plan.K):
+        gap, obst = ws.segments_clearance(knots[j], knots[j + 1], r)
+        i = int(np.argmax(gap))
+        if gap[i] > worst_gap:
+            worst_gap = float(gap[i])
+            where = f"robot {i} leaves the corridor for {gap[i]:.3g} of interval {j} (t = {plan.times[j]:.4g})"
+        i = int(np.argmin(obst))
+        if obst[i] < worst_obs:
+            worst_obs = float(obst[i])
+            if worst_gap == 0:
+                where = f"robot {i} comes within {obst[i]:.4g} of an obstacle in interval {j} (t = {plan.times[j]:.4g})"
+        bad_robots |= set(np.flatnonzero((gap > 0) | (obst < -ws.tolerance)).tolist())
+    ok = worst_gap == 0 and worst_obs >= -ws.tolerance
+    value = -worst_gap if worst_gap > 0 else (worst_obs if np.isfinite(worst_obs) else 0.0)
+    detail = (f"every robot's segment in the free space at every t; closest obstacle approach "
+              f"{worst_obs:.4g}" if ok else f"{len(bad_robots)} robots leave the free space: {where}")
+    return Check("plan_free_space", value, -ws.tolerance, ok, detail)
+
+
+def check_separation(mission, plan):
+    """The exact minimum over t of every pair's distance within every interval."""
+    sep = mission.constraints.separation
+    dev = mission.q0 - mission.q0.mean(axis=0)
+    worst, where = np.inf, ""
+    for j in range(plan.K):
+        if dev.shape[0] <= BRUTE_FORCE_ROBOTS:
+            pairs, m, s = all_pairs_minimum(dev, plan.Phi[j], plan.Phi[j + 1])
+        else:
+            pairs, m, s, bound = closest_pairs(dev, plan.Phi[j], plan.Phi[j + 1], count=1, floor=sep)
+        i = int(np.argmin(m))
+        if m[i] < worst:
+            worst = float(m[i])
+            t = plan.times[j] + s[i] * (plan.times[j + 1] - plan.times[j])
+            where = f"robots {pairs[i, 0]} and {pairs[i, 1]} at t = {t:.6g}"
+    ok = worst >= sep * (1 - 1e-9)
+    return Check("plan_separation", worst, sep, ok,
+                 f"closest pair over every interval {worst:.6g} ({where}); required >= {sep:g}")
+
+
+def check_speed(mission, plan):
+    vmax = mission.constraints.max_speed
+    v = plan.robot_velocities(plan.times[:-1], mission.q0)
+    speed = np.sqrt(np.einsum("kni,kni->kn", v, v))
+    j, i = np.unravel_index(int(np.argmax(speed)), speed.shape)
+    fastest = float(speed[j, i])
+    return Check("plan_speed", fastest, vmax, fastest <= vmax * (1 + 1e-6),
+                 f"fastest robot {fastest:.9g} (robot {i}, interval {j}); limit {vmax:g}")
+
+
+def check_grouping(mission, plan):
+    from scipy.spatial import ConvexHull
+    from scipy.spatial.distance import pdist
+
+    D = mission.constraints.grouping
+    knots = plan.robot_positions(plan.times, mission.q0)
+    hull = ConvexHull(mission.q0).vertices  # the farthest pair is a pair of hull vertices at every knot
+    widest = max(float(pdist(q[hull]).max()) for q in knots)
+    return Check("plan_grouping", widest, D, widest <= D * (1 + 1e-6),
+                 f"widest pair over the knots {widest:.6g} (convex: the knots decide); limit {D:g}")
+
+
+def check_energy(mission, plan):
+    knots = plan.robot_positions(plan.times, mission.q0)
+    h = np.diff(plan.times)
+    robots = float(np.sum(np.sum((knots[1:] - knots[:-1]) ** 2, axis=(1, 2)) / h))
+    rel = abs(robots - plan.energy) / max(plan.energy, 1e-300)
+    return Check("plan_energy", rel, 1e-9, rel <= 1e-9,
+                 f"robots' own energy {robots:.9g} vs the plan's {plan.energy:.9g}")
+
+
+# ----------------------------------------------------------------------------- the law
+def _qp_check(mission, configs, qp_tolerance, say):
+    ab = mission.abstraction
+    say("QP cross-check")
+    worst_u = worst_e = worst_clar = 0.0
+    t0 = time.perf_counter()
+    moving = [(lbl, q, g) for lbl, q, g in configs if np.any(g)]
+    for _label, q, g_dot in moving:
+        u = decoupled_velocity(q, g_dot, ab)
+        u_qp = qp_velocity(q, g_dot, ab)
+        worst_u = max(worst_u, _rel(u, u_qp))
+        e_cf = robot_energy(ab.group_state(q), g_dot)
+        worst_e = max(worst_e, abs(np.sum(u_qp**2) - e_cf) / e_cf)
+    for _label, q, g_dot in moving[:: max(1, len(moving) // 4)]:
+        worst_clar = max(worst_clar, _rel(decoupled_velocity(q, g_dot, ab), qp_velocity(q, g_dot, ab, solver="CLARABEL")))
+    worst = max(worst_u, worst_e, worst_clar)
+    return Check("qp_vs_closed_form", worst, qp_tolerance, worst <= qp_tolerance,
+                 f"{len(moving)} configurations; OSQP velocities {worst_u:.1e}, energy {worst_e:.1e}, Clarabel "
+                 f"{worst_clar:.1e} ({time.perf_counter() - t0:.1f} s)",
+                 {"osqp_velocity": worst_u, "osqp_energy": worst_e, "clarabel_velocity": worst_clar,
+                  "configurations": len(moving)})
+
+
+def _null_space_check(mission, configs, rng, say):
+    ab = mission.abstraction
+    say("null space")
+    smallest_excess, worst_orth = np.inf, 0.0
+    for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
+        q = q[:500]
+        u = decoupled_velocity(q, g_dot, ab).ravel()
+        Q, _ = np.linalg.qr(ab.jacobian(q).T)
+        for _ in range(20):
+            z = rng.normal(size=u.size)
+            n = z - Q @ (Q.T @ z)
+            n *= rng.uniform(1e-3, 1.0) * max(np.linalg.norm(u), 1.0) / np.linalg.norm(n)
+            excess = np.sum((u + n) ** 2) - np.sum(u**2)
+            smallest_excess = min(smallest_excess, excess / np.sum(n**2))
+            worst_orth = max(worst_orth, abs(excess - np.sum(n**2)) / np.sum(n**2))
+    return Check("null_space", worst_orth, 1e-8, worst_orth <= 1e-8 and smallest_excess > 0,
+                 f"smallest excess cost / |n|^2 = {smallest_excess:.12f} (exactly 1 by orthogonality)",
+                 {"smallest_excess_ratio": smallest_excess})
+
+
+def _per_robot_velocity(q_i, g, g_dot, ab):
+    """Robot i's velocity from its own position and (g, g_dot) alone, by an independent route:
+    the d x d Lyapunov equation solved as a linear system by Kronecker products (not the
+    package's eigenbasis or eq. 13 solver)."""
+    d = ab.dim
+    mu, S = ab.unpack(g)
+    mu_dot = g_dot[:d]
+    if np.ndim(S) == 0:  # eq. (34)
+        return mu_dot + g_dot[d] / (2 * S) * (q_i - mu)
+    _, Sd = ab.unpack(np.concatenate([np.zeros(d), g_dot[d:]]))
+    L = np.kron(np.eye(d), S) + np.kron(S, np.eye(d))  # vec(A S + S A) = (I (x) S + S (x) I) vec(A)
+    A = np.linalg.solve(L, Sd.ravel()).reshape(d, d)
+    return mu_dot + A @ (q_i - mu)
+
+
+def _decoupling_check(mission, configs, rng, say):
+    ab = mission.abstraction
+    say("decoupling")
+    worst_dec = worst_move = 0.0
+    for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
+        g = ab.group_state(q).vector
+        u = decoupled_velocity(q, g_dot, ab)
+        scale = max(np.abs(u).max(), 1e-300)
+        rows = np.unique(np.linspace(0, q.shape[0] - 1, min(q.shape[0], 50)).astype(int))
+        per = np.array([_per_robot_velocity(q[i], g, g_dot, ab) for i in rows])
+        worst_dec = max(worst_dec, float(np.abs(per - u[rows]).max() / scale))
+        if q.shape[0] >= 4:
+            moved = moment_preserving_move(q, np.arange(1, q.shape[0]), rng)
+            worst_move = max(worst_move, float(np.abs(decoupled_velocity(moved, g_dot, ab)[0] - u[0]).max() / scale))
+    worst = max(worst_dec, worst_move)
+    return Check("decoupling", worst, 1e-9, worst <= 1e-9,
+                 f"robot 0's velocity after the others moved with g fixed: {worst_move:.1e}; each robot from "
+                 f"(q_i, g, g_dot) alone by an independent Kronecker solve vs the vectorised law: {worst_dec:.1e}",
+                 {"others_moved": worst_move, "per_robot": worst_dec})
+
+
+# ----------------------------------------------------------------------------- optimality
+def _full_state_checks(mission, plan, say):
+    from .geodesic import geodesic_energy
+    from .planner import plan as plan_mission
+
+    K, ab = plan.K, mission.abstraction
+    out = []
+    if mission.target.has_state:
+        say("full-state optimum, free space")
+        free = mission.replace(workspace=_open_space(mission), constraints={"bound": mission.constraints.bound},
+                               waypoints=[], robot_radius=0.0,
+                               target=type(mission.target)(mu=mission.target.mu, Sigma=mission.target.Sigma,
+                                                           sigma=mission.target.sigma))
+        w2 = geodesic_energy(mission.g0, mission.target.vector(ab), plan.T, mission.n_robots, 2, ab)
+        t0 = time.perf_counter()
+        group_free = plan_mission(free, intervals=K, raise_on_failure=False)
+        t_group = time.perf_counter() - t0
+        # started from the mission's (constrained) plan: feasible, and not the answer
+        full = full_state_optimum(free, K, warm_start=plan.knot_positions(mission.q0))
+        rel_w2 = abs(full["energy"] - w2) / w2
+        rel_group = abs(group_free.energy - full["energy"]) / full["energy"]
+        worst = max(rel_w2, rel_group)
+        out.append(Check("full_state_free", worst, 1e-6, worst <= 1e-6 and full["success"],
+                         f"N = {mission.n_robots}: full-state {full['energy']:.6f}, group plan {group_free.energy:.6f}, "
+                         f"N W2^2/T {w2:.6f}; solve {full['solve_time']:.2f} s vs {t_group:.2f} s",
+                         {"full_state_energy": full["energy"], "group_energy": group_free.energy, "geodesic_energy": w2}))
+    ws, c = mission.workspace, mission.constraints
+    if ws.cells or ws.obstacles or c.separation is not None or c.max_speed is not None or mission.waypoints:
+        say("full-state optimum, with the mission's constraints")
+        # two independent starts: free-space straight lines, and the group plan's robots (feasible for
+        # the full-state problem, so the better of the two is at most the group plan's energy)
+        a = full_state_optimum(mission, K, constrained=True)
+        b = full_state_optimum(mission, K, constrained=True, warm_start=plan.knot_positions(mission.q0))
+        found = [x for x in (a, b) if x["success"]]
+        best = min(found, key=lambda x: x["energy"]) if found else a
+        ratio = plan.energy / best["energy"] if best["success"] else np.nan
+        ok = bool(found) and ratio >= 1 - 1e-6
+        sep = "" if best["separation"] is None else f"; its closest pair over every interval {best['separation']:.4g}"
+        out.append(Check("full_state_constrained", ratio, 1.0, ok,
+                         f"price of the abstraction: group {plan.energy:.4f} / full-state {best['energy']:.4f} = "
+                         f"{ratio:.4f} (a lower bound of the true price: IPOPT is local; full state from straight lines "
+                         f"{a['energy']:.4f}, from the group plan {b['energy']:.4f}{sep})",
+                         {"full_state_energy": best["energy"], "group_energy": plan.energy,
+                          "from_straight_lines": a["energy"], "from_group_plan": b["energy"],
+                          "full_state_status": best["status"]}))
+    return out
+
+
+def _open_space(mission):
+    from .geometry import Workspace
+
+    lo, hi = mission.workspace.bounds.vertices.min(axis=0), mission.workspace.bounds.vertices.max(axis=0)
+    span = hi - lo
+    return Workspace(bounds=[[lo[0] - 10 * span[0], hi[0] + 10 * span[0]], [lo[1] - 10 * span[1], hi[1] + 10 * span[1]]])
+
+
+# ----------------------------------------------------------------------------- the entry point
+def verify(mission, plan, run=None, *, samples=8, full_state=True, qp_tolerance=1e-6, progress=None):
+    """Verify a plan against its mission, the closed-form law, its optimality, and a tracked run.
 
     Parameters
     ----------
-    problem : Problem
+    mission : Mission
     plan : Plan
     run : TrackResult, optional
-        Adds the run's sampled configurations and the safety check.
+        Adds the run's sampled configurations to the QP check and one check per promise.
     samples : int, keyword-only
         Control instants of the run at which the QP is solved.
     full_state : bool, keyword-only
-        Run the full-state optimal-control comparison (N <= 20 only).
+        Run the full-state comparisons (N <= 20 only).
     qp_tolerance : float, keyword-only
-        Largest accepted relative difference between the QP and the closed form (the QP is
-        solved to 1e-10 and polished; the measured differences are ~1e-12).
+        Largest accepted relative difference between the QP and the closed form (the QP is solved
+        to 1e-10 and polished; the measured differences are ~1e-12).
 
     Returns
     -------
     VerificationReport
     """
-    ab = problem.abstraction
-    checks = []
-    configs = _configurations(problem, plan, run, samples)
+    if not isinstance(mission, Mission):
+        raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
+    if not isinstance(plan, Plan):
+        raise InputError(f"plan must be a groupplan.Plan; got {type(plan).__name__}")
+    if plan.n_robots != mission.n_robots or plan.abstraction != mission.abstraction:
+        raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction.name!r}; the mission has "
+                         f"{mission.n_robots}, {mission.abstraction.name!r}")
     say = progress or (lambda msg: None)
-
-    say("QP cross-check")
-    worst_u = worst_e = worst_clar = 0.0
-    t0 = time.perf_counter()
-    for _label, q, g_dot in configs:
-        if not np.any(g_dot):
-            continue
-        u = decoupled_velocity(q, g_dot, ab)
-        u_qp = qp_velocity(q, g_dot, ab)
-        worst_u = max(worst_u, _rel(u, u_qp))
-        e_cf = robot_energy(group_state(q, ab), g_dot)
-        worst_e = max(worst_e, abs(np.sum(u_qp**2) - e_cf) / e_cf)
-    for _label, q, g_dot in configs[:: max(1, len(configs) // 4)]:
-        if np.any(g_dot):
-            worst_clar = max(worst_clar, _rel(decoupled_velocity(q, g_dot, ab), qp_velocity(q, g_dot, ab, solver="CLARABEL")))
-    n_conf = len(configs)
-    worst = max(worst_u, worst_e, worst_clar)
-    checks.append(Check("qp_vs_closed_form", worst, qp_tolerance, worst <= qp_tolerance,
-                        f"{n_conf} configurations; OSQP velocities {worst_u:.1e}, energy {worst_e:.1e}, "
-                        f"Clarabel {worst_clar:.1e} ({time.perf_counter() - t0:.1f} s)",
-                        {"osqp_velocity": worst_u, "osqp_energy": worst_e, "clarabel_velocity": worst_clar,
-                         "configurations": n_conf}))
-
-    say("null space")
+    say("the plan against the mission")
+    checks = [check_target(mission, plan), check_free_space(mission, plan), check_energy(mission, plan)]
+    c = mission.constraints
+    if c.separation is not None:
+        checks.append(check_separation(mission, plan))
+    if c.max_speed is not None:
+        checks.append(check_speed(mission, plan))
+    if c.grouping is not None:
+        checks.append(check_grouping(mission, plan))
+    configs = _configurations(mission, plan, run, samples)
     rng = np.random.default_rng(1)
-    smallest_excess, worst_orth = np.inf, 0.0
-    for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
-        if q.shape[0] > 500:
-            q = q[:500]
-        u = decoupled_velocity(q, g_dot, ab).ravel()
-        J = jacobian(q, ab)
-        Q, _ = np.linalg.qr(J.T)
-        for _ in range(20):
-            z = rng.normal(size=u.size)
-            n = z - Q @ (Q.T @ z)
-            n *= rng.uniform(1e-3, 1.0) * np.linalg.norm(u) / np.linalg.norm(n)
-            excess = np.sum((u + n) ** 2) - np.sum(u**2)
-            smallest_excess = min(smallest_excess, excess / np.sum(n**2))
-            worst_orth = max(worst_orth, abs(excess - np.sum(n**2)) / np.sum(n**2))
-    checks.append(Check("null_space", worst_orth, 1e-8, worst_orth <= 1e-8 and smallest_excess > 0,
-                        f"smallest excess cost / |n|^2 = {smallest_excess:.12f} (exactly 1 by orthogonality)",
-                        {"smallest_excess_ratio": smallest_excess}))
-
-    say("decoupling")
-    worst_dec = worst_move = 0.0
-    for _label, q, g_dot in configs[:: max(1, len(configs) // 5)]:
-        g = group_state(q, ab).vector
-        u = decoupled_velocity(q, g_dot, ab)
-        scale = max(np.abs(u).max(), 1e-300)
-        rows = np.unique(np.linspace(0, q.shape[0] - 1, min(q.shape[0], 100)).astype(int))
-        per = np.array([robot_velocity(q[i], g, g_dot, ab) for i in rows])
-        worst_dec = max(worst_dec, float(np.abs(per - u[rows]).max() / scale))
-        if q.shape[0] >= 4:
-            # move every other robot without changing g: robot 0's velocity must not change
-            moved = moment_preserving_move(q, np.arange(1, q.shape[0]), rng)
-            worst_move = max(worst_move, float(np.abs(decoupled_velocity(moved, g_dot, ab)[0] - u[0]).max() / scale))
-    worst = max(worst_dec, worst_move)
-    checks.append(Check("decoupling", worst, 1e-9, worst <= 1e-9,
-                        f"robot 0's velocity after the others moved with g fixed: {worst_move:.1e}; each robot's law "
-                        f"from (q_i, g, g_dot) alone vs the vectorised law: {worst_dec:.1e}",
-                        {"others_moved": worst_move, "per_robot": worst_dec}))
-
-    if full_state and problem.n_robots <= FULL_STATE_MAX_ROBOTS and "mu" in problem.target and problem.T is not None:
-        checks.extend(_full_state_checks(problem, plan, say))
-
+    checks += [_qp_check(mission, configs, qp_tolerance, say), _null_space_check(mission, configs, rng, say),
+               _decoupling_check(mission, configs, rng, say)]
+    if full_state and mission.n_robots <= FULL_STATE_MAX_ROBOTS and mission.T is not None:
+        checks.extend(_full_state_checks(mission, plan, say))
     if run is not None:
-        checks.append(_safety(problem, run))
+        for p in run.promises:
+            checks.append(Check(f"run_{p.name.replace(' ', '_')}", p.worst, p.limit, p.kept,
+                                p.line() + (f" (control period {run.simulation.control_period:g} s, energy "
+                                            f"realised/planned {run.energy_ratio:.6f})" if p.name == "free space" else "")))
     return VerificationReport(checks)
-
-
-def _target_vector(problem):
-    from .abstraction import pack
-
-    tgt = problem.target
-    if problem.abstraction == "variance":
-        return np.r_[tgt["mu"], tgt["sigma"]]
-    return pack(tgt["mu"], tgt["Sigma"], "covariance")
-
-
-def _full_state_checks(problem, plan, say):
-    from .geodesic import geodesic_energy
-    from .planner import plan as plan_mission
-    from .problem import problem_from_dict
-
-    K = len(plan.times) - 1
-    g1 = _target_vector(problem)
-    w2 = geodesic_energy(problem.g0, g1, problem.T, problem.n_robots, 2, problem.abstraction)
-    say("full-state optimum, free space")
-    free_raw = {k: v for k, v in problem.raw.items() if k not in ("constraints", "waypoints")}
-    free_raw["workspace"] = {"bounds": problem.raw["workspace"]["bounds"]}
-    free_raw["target"] = {k: v for k, v in problem.raw["target"].items() if k != "region"}
-    free_raw["robots"] = {"positions": problem.q0.tolist()}
-    free_problem = problem_from_dict(free_raw, source=problem.source)
-    t0 = time.perf_counter()
-    group_free = plan_mission(free_problem, raise_on_failure=False)
-    t_group = time.perf_counter() - t0
-    dev0 = problem.q0 - problem.q0.mean(axis=0)
-    # start the free problem from the mission's (constrained) group plan: feasible, and not the answer
-    start = np.array([plan.mu[k] + dev0 @ plan.Phi[k].T for k in range(K + 1)])
-    full_free = full_state_optimum(problem, K, constrained=False, warm_start=start)
-    rel_w2 = abs(full_free["energy"] - w2) / w2
-    rel_group = abs(group_free.energy - full_free["energy"]) / full_free["energy"]
-    worst = max(rel_w2, rel_group)
-    out = [Check("full_state_free", worst, 1e-4, worst <= 1e-4 and full_free["success"],
-                 f"N = {problem.n_robots}: full-state {full_free['energy']:.6f}, group plan {group_free.energy:.6f}, "
-                 f"N W2^2/T {w2:.6f}; solve {full_free['solve_time']:.2f} s vs {t_group:.2f} s",
-                 {"full_state_energy": full_free["energy"], "group_energy": group_free.energy, "geodesic_energy": w2,
-                  "full_state_solve_time": full_free["solve_time"], "group_solve_time": t_group})]
-    if problem.workspace.cells or problem.workspace.discs or problem.workspace.polygons or problem.constraints["separation"]:
-        say("full-state optimum, with the mission's constraints")
-        # started from the free-space optimum (straight lines, independent of the group plan); the group
-        # plan is feasible for this problem, so a global optimum has ratio >= 1; IPOPT is local
-        full_con = full_state_optimum(problem, K, constrained=True, cells=plan.cells)
-        ratio = plan.energy / full_con["energy"]
-        out.append(Check("full_state_constrained", ratio, 1.0, ratio >= 1 - 1e-6 and full_con["success"],
-                         f"price of the abstraction: group {plan.energy:.4f} / full-state {full_con['energy']:.4f} "
-                         f"(>= 1; full state started from free-space straight lines); solve "
-                         f"{full_con['solve_time']:.2f} s (full state) vs {plan.solve_time:.2f} s (group)",
-                         {"full_state_energy": full_con["energy"], "group_energy": plan.energy,
-                          "full_state_solve_time": full_con["solve_time"], "group_solve_time": plan.solve_time,
-                          "full_state_status": full_con["status"]}))
-    return out
-
-
-def full_state_optimum(problem, K, *, constrained=False, cells=None, warm_start=None):
-    """Minimum total energy over all N*d robot coordinates (no abstraction), CasADi + IPOPT.
-
-    Every robot moves with a constant velocity on each of K intervals (straight lines: for a
-    free endpoint problem this loses nothing, since energy-optimal paths are straight between
-    knots); the final positions must have the target mean and covariance (or variance). With
-    ``constrained``, each robot's disc stays in the interval's corridor cell (``cells``, as the
-    group plan assigned them) at both knots, hence throughout, and clear of every obstacle
-    through a separating direction per robot, interval and obstacle; the waypoints' group states,
-    the speed limit and the grouping bound hold per robot; pairwise separation is imposed at the
-    knots.
-
-    ``warm_start`` is (K + 1, N, 2) positions; by default the free-space optimum (every robot on a
-    straight line to ``mu1 + T_map d_i(0)``, DESIGN.md sec. 4).
-
-    Returns
-    -------
-    dict with ``energy``, ``status``, ``success``, ``solve_time``, ``q`` (K + 1, N, 2)
-    """
-    import casadi as ca
-
-    from .planner import _status
-
-    q0 = problem.q0
-    N = q0.shape[0]
-    T = problem.T
-    h = T / K
-    tgt = problem.target
-    x = ca.SX.sym("q", 2 * N, K)  # positions at knots 1..K
-    Q = ca.horzcat(ca.DM(q0.ravel()), x)
-    g, lbg, ubg = [], [], []
-    energy = 0
-    for j in range(K):
-        d = Q[:, j + 1] - Q[:, j]
-        energy += ca.sumsqr(d) / h
-    def group_equal(k, entry):
-        """The group state of the robots at knot k equals the entry's mu / sigma / Sigma."""
-        Pk = ca.reshape(Q[:, k], 2, N)
-        m = ca.sum2(Pk) / N
-        dv = Pk - ca.repmat(m, 1, N)
-        Sk = dv @ dv.T / N
-        rows, vals = [], []
-        if "mu" in entry:
-            rows.append(m)
-            vals += list(entry["mu"])
-        if "sigma" in entry:
-            rows.append(Sk[0, 0] + Sk[1, 1])
-            vals.append(entry["sigma"])
-        if "Sigma" in entry:
-            rows.append(ca.vertcat(Sk[0, 0], Sk[0, 1], Sk[1, 1]))
-            vals += [entry["Sigma"][0, 0], entry["Sigma"][0, 1], entry["Sigma"][1, 1]]
-        if rows:
-            g.append(ca.vertcat(*rows))
-            lbg.extend(vals)
-            ubg.extend(vals)
-
-    group_equal(K, tgt)
-    extra_x, extra_x0 = [], []
-    r = problem.robot_radius
-    if constrained:
-        ws = problem.workspace
-        free = ws.free_cells
-        for j in range(K):
-            cell = free[int(cells[j])] if cells is not None else free[0]
-            for k in (j, j + 1):
-                if k == 0:
-                    continue
-                P = ca.reshape(Q[:, k], 2, N)
-                slack = ca.repmat(ca.DM(cell.b), 1, N) - ca.DM(cell.A) @ P - r
-                g += [ca.vec(slack)]
-                lbg += [0] * (len(cell.b) * N)
-                ubg += [np.inf] * (len(cell.b) * N)
-        obstacles = [*ws.discs, *ws.polygons]
-        for o, obs in enumerate(obstacles):
-            th = ca.SX.sym(f"th{o}", N, K)
-            extra_x.append(ca.vec(th))
-            centre = obs.center if hasattr(obs, "radius") else obs.centroid
-            for j in range(K):
-                for i in range(N):
-                    n = ca.vertcat(ca.cos(th[i, j]), ca.sin(th[i, j]))
-                    for k in (j, j + 1):
-                        qi = ca.reshape(Q[:, k], 2, N)[:, i]
-                        if hasattr(obs, "radius"):
-                            g += [ca.dot(n, ca.DM(obs.center) - qi) - obs.radius - r]
-                            lbg += [0]
-                            ubg += [np.inf]
-                        else:
-                            g += [ca.DM(obs.vertices) @ n - ca.dot(n, qi) - r]
-                            lbg += [0] * len(obs.vertices)
-                            ubg += [np.inf] * len(obs.vertices)
-            # warm start: point each robot's direction at the obstacle
-            extra_x0.append(np.tile(np.arctan2(centre[1] - q0[:, 1], centre[0] - q0[:, 0]), K))
-        for wp in problem.waypoints:
-            group_equal(int(round(wp["t"] / T * K)), wp)
-        vmax = problem.constraints["max_speed"]
-        if vmax is not None:
-            for j in range(K):
-                step = ca.reshape(Q[:, j + 1] - Q[:, j], 2, N)
-                g += [(vmax * h) ** 2 - ca.sum1(step**2).T]
-                lbg += [0] * N
-                ubg += [np.inf] * N
-        grouping = problem.constraints["grouping"]
-        if grouping is not None:
-            ia, ib = np.triu_indices(N, 1)
-            for k in range(1, K + 1):
-                P = ca.reshape(Q[:, k], 2, N)
-                g += [grouping**2 - ca.sum1((P[:, ia.tolist()] - P[:, ib.tolist()]) ** 2).T]
-                lbg += [0] * len(ia)
-                ubg += [np.inf] * len(ia)
-        sep = problem.constraints["separation"]
-        if sep is not None:
-            ia, ib = np.triu_indices(N, 1)
-            for k in range(1, K + 1):
-                P = ca.reshape(Q[:, k], 2, N)
-                diff = P[:, ia.tolist()] - P[:, ib.tolist()]
-                g += [ca.sum1(diff**2).T - sep**2]
-                lbg += [0] * len(ia)
-                ubg += [np.inf] * len(ia)
-    X = ca.vertcat(ca.vec(x), *extra_x)
-    if warm_start is None:
-        from .geodesic import Geodesic
-
-        geo = Geodesic(problem.g0, _target_vector(problem), T, d=2, abstraction=problem.abstraction)
-        dev0 = q0 - q0.mean(axis=0)
-        warm_start = np.array([geo.affine(t)[0] + dev0 @ geo.affine(t)[1].T for t in np.linspace(0, T, K + 1)])
-    warm_start = np.asarray(warm_start, dtype=float)
-    if warm_start.shape != (K + 1, N, 2):
-        raise ValueError(f"warm_start must have shape ({K + 1}, {N}, 2); got {warm_start.shape}")
-    x0 = warm_start[1:].reshape(-1)  # knots 1..K, each robot's (x, y) in turn: the order of vec(x)
-    x0 = np.concatenate([x0, *extra_x0]) if extra_x0 else x0
-    solver = ca.nlpsol("full_state", "ipopt", {"x": X, "f": energy, "g": ca.vertcat(*g)},
-                       {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12,
-                                                       "max_iter": 3000}})
-    t0 = time.perf_counter()
-    res = solver(x0=x0, lbg=np.array(lbg, float), ubg=np.array(ubg, float))
-    solve_time = time.perf_counter() - t0
-    status = _status(solver.stats()["return_status"])
-    xs = np.asarray(res["x"]).ravel()[: 2 * N * K].reshape(K, N, 2, order="C")
-    return {"energy": float(res["f"]), "status": status, "success": status in ("optimal", "inaccurate"),
-            "solve_time": solve_time, "q": np.concatenate([q0[None], xs])}
-
-
-def _safety(problem, run):
-    from scipy.spatial.distance import pdist
-
-    sim = run.simulation
-    c = problem.constraints
-    parts = [f"clearance {run.min_clearance:.4g} (robots ever outside: {run.robots_outside})",
-             f"containment margin {run.min_margin:.2e}"]
-    ok = run.robots_outside == 0 and run.min_clearance >= 0 and run.min_margin >= -1e-9
-    extra = {"min_clearance": run.min_clearance, "robots_outside": run.robots_outside, "min_margin": run.min_margin,
-             "max_speed": float(sim.speed_max.max()), "energy_ratio": run.energy_ratio}
-    if c["separation"] is not None and sim.positions.shape[1] > 1:
-        closest = float(min(pdist(q).min() for q in sim.positions))
-        parts.append(f"closest pair {closest:.4g} (>= {c['separation']})")
-        ok &= closest >= c["separation"] * (1 - 1e-6)
-        extra["min_separation"] = closest
-    if c["max_speed"] is not None:
-        parts.append(f"max speed {sim.speed_max.max():.4g} (<= {c['max_speed']})")
-        ok &= sim.speed_max.max() <= c["max_speed"] * (1 + 1e-6)
-    if c["grouping"] is not None and sim.positions.shape[1] > 1:
-        widest = float(max(pdist(q).max() for q in sim.positions[1:]))
-        parts.append(f"widest pair {widest:.4g} (<= {c['grouping']})")
-        ok &= widest <= c["grouping"] * (1 + 1e-6)
-        extra["max_pair_distance"] = widest
-    parts.append(f"energy realised/planned {run.energy_ratio:.6f}")
-    ok &= abs(run.energy_ratio - 1) <= 1e-2
-    return Check("safety", run.min_clearance, 0.0, bool(ok), "; ".join(parts), extra)

@@ -20,11 +20,18 @@ def test_paper_initial_group_state(paper_q0):
 
 
 def test_paper_invariant_bounds(paper_q0):
-    """DESIGN.md sec. 5: rho* = 4.65 (ellipse) and max |d_i|^2 / sigma = 2.10 for the paper's robots."""
-    assert gp.containment_rho(paper_q0, "covariance", "invariant") == pytest.approx(4.65, abs=0.005)
-    assert gp.containment_rho(paper_q0, "variance", "invariant") == pytest.approx(2.10, abs=0.005)
-    assert gp.containment_rho(paper_q0, "variance", "paper") == 10
-    assert gp.containment_rho(paper_q0, "variance", "worst_case") == 9
+    """DESIGN sec. 5: rho* for the paper's robots, computed here by an independent route.
+
+    Circle (eq. 34): the farthest robot from mu = (5.1, 5.7) is (9, 6), |d|^2 = 3.9^2 + 0.3^2 =
+    15.3, and sigma = 7.3, so rho* = 15.3 / 7.3 = 2.0959. Ellipse: max_i d_i^T Sigma^{-1} d_i with
+    Sigma^{-1} from the explicit 2 x 2 inverse (not the package's formula) is 4.65."""
+    assert gp.containment_rho(paper_q0, "variance", "invariant") == pytest.approx(15.3 / 7.3, rel=1e-12)
+    d = paper_q0 - paper_q0.mean(axis=0)
+    S = d.T @ d / len(d)
+    inv = np.array([[S[1, 1], -S[0, 1]], [-S[1, 0], S[0, 0]]]) / (S[0, 0] * S[1, 1] - S[0, 1] ** 2)
+    expected = max(float(v @ inv @ v) for v in d)
+    assert gp.containment_rho(paper_q0, "covariance", "invariant") == pytest.approx(expected, rel=1e-12)
+    assert expected == pytest.approx(4.65, abs=0.005)
 
 
 def test_samuelson_bound_is_tight():
@@ -40,15 +47,20 @@ def test_samuelson_bound_is_tight():
 
 @pytest.mark.parametrize("d", [2, 3])
 def test_bounds_hold_for_random_clouds(d):
-    """invariant <= worst_case <= paper, and every robot is inside each set."""
+    """worst_case (N - 1) and paper (N) hold for any cloud (Samuelson), and the invariant rho* of a
+    start still holds after any affine motion q -> mu' + M (q - mu), the decoupled law's motions
+    (docs/design.md sec. 5): the normalised spread is unchanged to rounding (1e-9 relative)."""
     rng = np.random.default_rng(2)
     for n in (d + 1, 10, 500):
         q = random_configuration(rng, n, d, correlation=0.9)
         for ab in ("covariance", "variance"):
-            rhos = [gp.containment_rho(q, ab, m) for m in ("invariant", "worst_case", "paper")]
-            assert rhos[0] <= rhos[1] + 1e-9 <= rhos[2] + 1e-9
-            for rho in rhos:
-                assert gp.containment_margin(q, rho, ab) >= -1e-12
+            inv = gp.containment_rho(q, ab, "invariant")
+            assert inv <= gp.containment_rho(q, ab, "worst_case") * (1 + 1e-12) <= n
+            assert gp.containment_margin(q, n - 1.0, ab) >= -1e-12
+            M = rng.normal(size=(d, d)) + 2 * np.eye(d) if ab == "covariance" else rng.uniform(0.2, 3) * np.eye(d)
+            moved = rng.normal(size=d) + (q - q.mean(axis=0)) @ M.T
+            assert gp.containment_margin(moved, inv, ab) == pytest.approx(0.0, abs=1e-9)
+            assert gp.containment_margin(moved, inv * 0.99, ab) < 0  # rho* is tight: a smaller set fails
 
 
 def test_jacobian_matches_finite_differences():
@@ -106,15 +118,18 @@ def test_bad_positions_raise(q, error, text):
         gp.group_state(q, "covariance")
     assert text in str(info.value)
     assert isinstance(info.value, ValueError)
-    assert "q" in str(info.value)
+    assert str(info.value).startswith("q")  # names the argument
 
 
 def test_variance_abstraction_accepts_collinear_rejects_coincident():
     """The variance map is a submersion unless all robots coincide: collinear is fine."""
     line = [[0, 0], [1, 1], [2, 2], [3, 3]]
     assert gp.group_state(line, "variance").sigma == pytest.approx(2.5)
-    with pytest.raises(gp.DegenerateConfigurationError, match=r"sigma/\(sigma \+ \|mu\|\^2\)"):
+    with pytest.raises(gp.DegenerateConfigurationError, match=r"coincident.*sqrt\(sigma\) = 0"):
         gp.group_state(np.ones((4, 2)), "variance")
+    # relative to the robots' distance from the origin: a spread of 10 at 5e6 is a spread
+    far = np.random.default_rng(0).normal(size=(50, 2)) * 10 + 5e6
+    assert gp.group_state(far, "variance").sigma == pytest.approx(np.var(far, axis=0).sum(), rel=1e-9)
 
 
 def test_bad_arguments_raise(paper_q0):
@@ -157,3 +172,29 @@ def test_more_bad_arguments_raise(paper_q0):
         gp.simulate(paper_q0, gp.Track(gp.PiecewiseConstantField([0, 1], [[5.1, 5.7, 7.3], [6, 6, 7]], d=2,
                                                                   abstraction="variance")), 1.0,
                     faults=gp.Faults(stuck=3))
+
+
+def test_abstractions_are_objects_with_one_string_boundary():
+    """Names are turned into objects once (as cvxpy maps solver names to classes); the objects own
+    their sizes and mathematics, compare by value, and a mismatched d is refused."""
+    cov, var = gp.as_abstraction("covariance", 3), gp.as_abstraction("variance", 2)
+    assert cov == gp.Covariance(3) and var == gp.Variance(2) and cov != gp.Covariance(2)
+    assert (cov.size, var.size, gp.Covariance(2).size) == (9, 3, 5)
+    assert gp.as_abstraction(cov, 3) is cov
+    with pytest.raises(gp.InputError, match="is for d = 3; the robots have d = 2"):
+        gp.group_state(np.eye(3)[:, :2] + [[0, 0], [0, 1], [1, 1]], cov)
+    with pytest.raises(gp.InputError, match="d must be 2 or 3"):
+        gp.Covariance(4)
+    # the variance spread is sigma = trace(Sigma): pack and unpack agree with the covariance one
+    rng = np.random.default_rng(3)
+    q = random_configuration(rng, 30, 2)
+    gs = gp.group_state(q, "covariance")
+    assert gp.group_state(q, var).vector[2] == pytest.approx(np.trace(gs.Sigma), rel=1e-14)
+    assert np.allclose(gp.Covariance(2).pack_many(gs.mu[None], gs.Sigma[None])[0], gs.vector, rtol=0, atol=0)
+
+
+def test_complex_and_boolean_positions_are_refused():
+    with pytest.raises(gp.InputError, match="real"):
+        gp.group_state(np.array([[0, 0], [1, 0], [0, 1j]]) + 0j)
+    with pytest.raises(gp.InputError, match="numeric"):
+        gp.group_state(np.array([[True, False], [False, True], [True, True]]))

@@ -1,7 +1,9 @@
-"""The command line as a user runs it: outputs written, exit codes, one-line errors."""
+"""The command line as a user runs it: outputs written whole, honest exit codes, one-line errors."""
 
 import json
+import os
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -17,6 +19,10 @@ def run(*args, cwd=None):
                           cwd=cwd, timeout=600)
 
 
+def last_line(res):
+    return res.stderr.strip().splitlines()[-1] if res.stderr.strip() else ""
+
+
 @pytest.fixture(scope="module")
 def planned(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
@@ -28,35 +34,41 @@ def test_plan_writes_everything_and_verifies(planned):
     out, res = planned
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
-    assert summary["plan"]["status"] == "optimal"
+    assert summary["plan"]["status"] == "optimal" and summary["track"]["passed"]
     assert all(summary["verify"].values())
     for name in ("plan.json", "group.csv", "robots.csv", "run.npz", "snapshots.png", "group_state.png",
                  "animation.gif", "verify.json", "summary.json"):
         assert (out / name).stat().st_size > 0, name
-    rows = np.loadtxt(out / "robots.csv", delimiter=",", skiprows=1)
+    assert set(json.loads((out / "summary.json").read_text())["files"]) == {p.name for p in out.iterdir()} - {"summary.json"}
+    assert (out / "robots.csv").read_text().splitlines()[1] == "t,robot,x,y"
+    rows = np.loadtxt(out / "robots.csv", delimiter=",", skiprows=2)
     assert rows.shape[1] == 4 and set(np.unique(rows[:, 1]).astype(int)) == set(range(10))
     # the tracked positions at t = 2 are the plan's: mu = (15, 0), sigma = 0.4
     last = rows[rows[:, 0] == rows[:, 0].max()][:, 2:]
-    assert np.allclose(last.mean(axis=0), [15, 0], atol=1e-6)
-    assert np.var(last, axis=0).sum() == pytest.approx(0.4, abs=1e-6)
-    verify = json.loads((out / "verify.json").read_text())
-    assert verify["full_state_free"]["passed"] and verify["qp_vs_closed_form"]["value"] < 1e-8
+    assert np.allclose(last.mean(axis=0), [15, 0], atol=1e-9)
+    assert np.var(last, axis=0).sum() == pytest.approx(0.4, abs=1e-9)
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["format"] == "groupplan.plan/2" and plan["mission"]["name"] == "paper_tunnel"
+    assert not list(out.glob(".groupplan-*"))  # no temporary file left behind
 
 
 def test_track_and_show_reuse_the_saved_plan(planned, tmp_path):
     out, _ = planned
-    res = run("track", PAPER, "--plan", out, "--out", tmp_path, "--K-mu", "4", "--no-animation", "--json")
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "k4", "--K-mu", "4", "--no-animation", "--json")
     assert res.returncode == 0, res.stderr
-    assert json.loads(res.stdout)["energy_ratio"] == pytest.approx(1.0, abs=1e-6)
-    # Euler with the same (velocity-holding) robots is exact too: robots move on straight lines
-    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "euler", "--integrator", "euler",
-              "--no-figures", "--json")
-    assert res.returncode == 0 and json.loads(res.stdout)["energy_ratio"] == pytest.approx(1.0, abs=1e-6)
+    assert json.loads(res.stdout)["track"]["energy_ratio"] == pytest.approx(1.0, abs=1e-9)
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "euler", "--integrator", "euler", "--no-figures",
+              "--json")
+    assert res.returncode == 0 and json.loads(res.stdout)["track"]["energy_ratio"] == pytest.approx(1.0, abs=1e-9)
     res = run("track", PAPER, "--plan", out, "--out", tmp_path / "drop", "--dropout", "1.0:half", "--no-figures")
     assert res.returncode == 2 and "--dropout must be TIME:FRACTION" in res.stderr
-    res = run("show", tmp_path, "--problem", PAPER, "--no-animation")
+    # a copied folder still works (the mission travels in plan.json), and show redraws the figures
+    copied = tmp_path / "copied"
+    shutil.copytree(tmp_path / "k4", copied)
+    (copied / "snapshots.png").unlink()
+    res = run("show", copied, "--no-animation")
     assert res.returncode == 0, res.stderr
-    assert (tmp_path / "snapshots.png").exists()
+    assert (copied / "snapshots.png").stat().st_size > 10_000
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path):
@@ -68,14 +80,13 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
     assert str(bad) in res.stderr and "robots" in res.stderr
 
 
-def test_solver_failure_exit_3_names_the_constraint(tmp_path):
-    text = (ROOT / "problems" / "gather_spread.toml").read_text().replace("separation = 0.1", "separation = 0.3")
-    text = text[:text.index("[[waypoints]]")] + text[text.index("[target]"):]
-    path = tmp_path / "tight.toml"
+def test_no_plan_is_exit_3_naming_the_constraint(tmp_path):
+    text = PAPER.read_text().replace("[constraints]", "[constraints]\nmax_speed = 2.0")
+    path = tmp_path / "slow.toml"
     path.write_text(text)
     res = run("plan", path, "--out", tmp_path / "o", "--quiet")
-    assert res.returncode == 3
-    assert "Traceback" not in res.stderr
+    assert res.returncode == 3, res.stderr
+    assert "Traceback" not in res.stderr and "no plan" in res.stderr
     assert "constraint" in res.stderr and "t = " in res.stderr
 
 
@@ -88,15 +99,118 @@ def test_verify_command_exit_status(planned):
     out, _ = planned
     res = run("verify", PAPER, "--plan", out, "--json", "--no-full-state")
     assert res.returncode == 0, res.stderr
-    assert set(json.loads(res.stdout)) == {"qp_vs_closed_form", "null_space", "decoupling", "safety"}
+    checks = set(json.loads(res.stdout)["verify"])
+    assert {"plan_target", "plan_free_space", "plan_energy", "qp_vs_closed_form", "null_space", "decoupling",
+            "run_free_space", "run_target"} <= checks
+
+
+def test_a_run_that_breaks_a_promise_exits_1_and_says_which(planned, tmp_path):
+    """Noise, a delay and 10 % stuck robots: whatever breaks (here the containment and the target)
+    gives exit 1 and a last line that names the promise, the count, the worst value and the time;
+    summary.json records it and the figures do not call the run tracked."""
+    out, _ = planned
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path, "--noise", "0.02", "--delay", "1", "--stuck", "0.1",
+              "--no-animation")
+    assert res.returncode == 1, res.stderr
+    line = last_line(res)
+    assert "broken" in line and "worst" in line and "limit" in line
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["track"]["passed"] is False
+    assert any(not p["kept"] for p in summary["track"]["promises"].values())
+
+
+def test_a_wall_across_the_tunnel_exits_1(planned, tmp_path):
+    out, _ = planned
+    walled = tmp_path / "walled.toml"
+    text = PAPER.read_text()
+    bounds = next(line for line in text.splitlines() if line.startswith("bounds = "))
+    walled.write_text(text.replace(bounds, bounds + "\npolygons = [[[12.3, -2.5], [12.6, -2.5], [12.6, 2.5], [12.3, 2.5]]]"))
+    res = run("track", walled, "--plan", out, "--out", tmp_path / "o", "--no-figures")
+    assert res.returncode == 1, res.stderr
+    assert "free space broken" in last_line(res) and "robots ever outside the free space" in last_line(res)
 
 
 def test_failed_check_exit_1(tmp_path):
-    """30 % of the robots stuck: the others cannot realise the plan, and the safety check (energy
-    realised/planned within 1 %) fails: exit 1, with the table saying which check."""
-    res = run("plan", PAPER, "--out", tmp_path, "--stuck", "0.3", "--no-figures", "--quiet")
+    """30 % of the robots stuck: the others cannot realise the plan; exit 1, and the table says
+    which checks failed."""
+    res = run("plan", PAPER, "--out", tmp_path, "--stuck", "0.3", "--no-figures", "--no-full-state")
     assert res.returncode == 1
-    assert "FAIL" in res.stdout and "safety" in res.stdout
+    assert "FAIL" in res.stdout and "run_" in res.stdout
+
+
+def _tamper(src, tmp_path, change):
+    data = json.loads((src / "plan.json").read_text())
+    change(data)
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("change, field", [
+    pytest.param(lambda d: d.update(status="failed"), "status 'failed'", id="failed-status"),
+    pytest.param(lambda d: d.update(mu=d["mu"][:-3]), "mu", id="short-mu"),
+    pytest.param(lambda d: d.update(Phi=[[[1.0, 0.0]]] * len(d["times"])), "Phi", id="wrong-shape"),
+    pytest.param(lambda d: d.update(energy=d["energy"] * 0.5), "energy", id="energy-not-the-motion"),
+    pytest.param(lambda d: d.update(format="groupplan.plan/1"), "format", id="old-format"),
+    pytest.param(lambda d: d["Phi"].__setitem__(5, [[1.0, 2.0], [0.5, 1.0]]), "Phi", id="singular-phi"),
+])
+def test_tampered_plans_are_refused_naming_the_field(planned, tmp_path, change, field):
+    out, _ = planned
+    path = _tamper(out, tmp_path, change)
+    res = run("track", PAPER, "--plan", path, "--out", tmp_path / "o")
+    assert res.returncode == 2, res.stderr
+    assert field in res.stderr and str(path) in res.stderr and res.stderr.strip().count("\n") == 0
+
+
+def test_non_json_numbers_and_truncated_files_are_refused(planned, tmp_path):
+    out, _ = planned
+    text = (out / "plan.json").read_text()
+    bad = tmp_path / "inf.json"
+    bad.write_text(text.replace(f'"energy": {json.loads(text)["energy"]}', '"energy": Infinity'))
+    res = run("track", PAPER, "--plan", bad, "--out", tmp_path / "o")
+    assert res.returncode == 2 and "Infinity" in res.stderr
+    cut = tmp_path / "cut.json"
+    cut.write_text(text[: len(text) // 2])
+    res = run("track", PAPER, "--plan", cut, "--out", tmp_path / "o")
+    assert res.returncode == 2 and str(cut) in res.stderr
+    folder = tmp_path / "folder"
+    shutil.copytree(out, folder)
+    (folder / "run.npz").write_bytes((folder / "run.npz").read_bytes()[:100])
+    res = run("show", folder, "--no-animation")
+    assert res.returncode == 2 and "run.npz" in res.stderr
+
+
+def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
+    """A saved plan whose final mean moved by (3, 3), its energy recomputed: consistent enough to be
+    tracked, but verify compares the plan with the mission and exits 1 naming plan_target."""
+    from groupplan.planner import exact_energy
+
+    out, _ = planned
+
+    def move(d):
+        mu = np.array(d["mu"])
+        mu[-1] += 3.0
+        d["mu"] = mu.tolist()
+        d["energy"] = exact_energy(np.array(d["times"]), mu, np.array(d["Phi"]), np.array(d["Sigma0"]), d["n_robots"])
+
+    path = _tamper(out, tmp_path, move)
+    res = run("verify", PAPER, "--plan", path, "--no-full-state")
+    assert res.returncode == 1 and "plan_target" in last_line(res)
+
+
+def test_a_reused_folder_holds_one_run(planned, tmp_path):
+    """Planning B with --no-track into A's folder removes A's run and verification; show then
+    refuses the folder instead of drawing B's plan with A's robots."""
+    out, _ = planned
+    folder = tmp_path / "reused"
+    shutil.copytree(out, folder)
+    (folder / "notes.txt").write_text("mine")
+    res = run("plan", ROOT / "problems" / "s_bend.toml", "--out", folder, "--no-track", "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "plan.json", "summary.json"]
+    res = run("show", folder)
+    assert res.returncode == 2 and "no tracked run" in res.stderr
+    assert (folder / "notes.txt").read_text() == "mine"  # nothing but groupplan's own files is touched
 
 
 def test_unwritable_output_is_bad_input(tmp_path):
@@ -104,3 +218,8 @@ def test_unwritable_output_is_bad_input(tmp_path):
     blocker.write_text("not a folder")
     res = run("plan", PAPER, "--out", blocker / "out", "--quiet")
     assert res.returncode == 2 and "Traceback" not in res.stderr
+
+
+def test_version():
+    res = run("--version")
+    assert res.returncode == 0 and res.stdout.startswith("groupplan 0.")

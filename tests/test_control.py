@@ -98,10 +98,26 @@ def test_closed_form_gain_equals_scipy_lyapunov(corr):
     assert rel(gp.lyapunov_gain(Sigma, Sd), A_ref) <= 1e-12
 
 
+def _per_robot_reference(q_i, g, g_dot, abstraction, d):
+    """Robot i's velocity from (q_i, g, g_dot) alone, by an independent route: Sigma_dot from g_dot,
+    then A from the Lyapunov equation as a d^2 x d^2 linear system (Kronecker products), or
+    eq. (34) written out for the variance abstraction."""
+    mu = g[:d]
+    if abstraction == "variance":
+        return g_dot[:d] + g_dot[d] / (2 * g[d]) * (q_i - mu)
+    iu = np.triu_indices(d)
+    S, Sd = np.zeros((d, d)), np.zeros((d, d))
+    S[iu], Sd[iu] = g[d:], g_dot[d:]
+    S, Sd = S + np.triu(S, 1).T, Sd + np.triu(Sd, 1).T
+    A = np.linalg.solve(np.kron(np.eye(d), S) + np.kron(S, np.eye(d)), Sd.ravel()).reshape(d, d)
+    return g_dot[:d] + A @ (q_i - mu)
+
+
 @pytest.mark.parametrize("abstraction, d", CASES)
 def test_decoupling(abstraction, d):
     """Moving the other robots without changing g leaves robot i's velocity unchanged, and each
-    robot's law from (q_i, g, g_dot) alone equals the vectorised result."""
+    robot's law from (q_i, g, g_dot) alone equals an independent per-robot formula (a Kronecker
+    solve of the Lyapunov equation, not the package's eq. 13 or eigenbasis solver) to 1e-12."""
     rng = np.random.default_rng(5)
     q = random_configuration(rng, 12, d)
     g_dot = rng.normal(size=gp.vector_size(d, abstraction))
@@ -113,8 +129,19 @@ def test_decoupling(abstraction, d):
     u, u2 = gp.decoupled_velocity(q, g_dot, abstraction), gp.decoupled_velocity(q2, g_dot, abstraction)
     assert np.allclose(u[i], u2[i], rtol=1e-10, atol=1e-12)
     assert np.linalg.norm(u2[1:] - u[1:]) > 1e-3
-    per_robot = np.array([gp.robot_velocity(q[j], g, g_dot, abstraction) for j in range(12)])
-    assert np.allclose(per_robot, u, rtol=1e-13, atol=1e-13)
+    for j in range(12):
+        ref = _per_robot_reference(q[j], g, g_dot, abstraction, d)
+        assert np.allclose(gp.robot_velocity(q[j], g, g_dot, abstraction), ref, rtol=1e-12, atol=1e-12)
+        assert np.allclose(u[j], ref, rtol=1e-11, atol=1e-11)
+
+
+def test_moment_preserving_move_is_linear_time():
+    """The decoupling check's move keeps g (to rounding) at N = 10^5 without an N x N matrix."""
+    rng = np.random.default_rng(0)
+    q = random_configuration(rng, 100_000, 2)
+    moved = moment_preserving_move(q, np.arange(1, q.shape[0]), rng)
+    assert np.allclose(gp.group_state(moved).vector, gp.group_state(q).vector, rtol=1e-10, atol=1e-9)
+    assert np.abs(moved[1:] - q[1:]).max() > 1e-3
 
 
 @pytest.mark.parametrize("abstraction, d", CASES)

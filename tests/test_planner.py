@@ -1,8 +1,10 @@
-"""The planner against closed forms (the Bures-Wasserstein geodesic, minimum time of a
-translation), the paper's hand-made fields (sec. 4.1), and tracked runs of every shipped mission."""
+"""The planner against closed forms (the Bures-Wasserstein geodesic, minimum time of a translation),
+the paper's hand-made fields (sec. 4.1), exact per-robot checks of its plans, and the missions
+that used to be refused or misreported."""
 
 import functools
 import pathlib
+import warnings
 
 import numpy as np
 import pytest
@@ -10,6 +12,7 @@ from scipy.spatial.distance import pdist
 
 import groupplan as gp
 from conftest import PAPER_Q0
+from test_simulate import paper_energy_closed_form
 
 PROBLEMS = pathlib.Path(__file__).resolve().parent.parent / "problems"
 
@@ -26,32 +29,31 @@ def free_space(abstraction, *, K=10, target=None, T=2.0, **extra):
 
 @pytest.mark.parametrize("abstraction", ["covariance", "variance"])
 def test_free_space_reproduces_the_geodesic(abstraction):
-    """DESIGN.md sec. 4: in free space the optimum is the Bures-Wasserstein geodesic with energy
+    """docs/design.md sec. 4: in free space the optimum is the Bures-Wasserstein geodesic with energy
     N W2^2 / T. The plan's piecewise-linear affine map with symmetric steps contains the geodesic
-    exactly, so the error is at IPOPT's tolerance for every K (measured <= 1e-9 relative), not a
-    discretisation error that needs large K."""
+    exactly, so the error is at IPOPT's tolerance for every K (<= 1e-8 relative), not a
+    discretisation error."""
     errors = []
     for K in (1, 2, 5, 10, 20):
         problem = free_space(abstraction, K=K)
-        g1 = gp.pack(problem.target["mu"], problem.target.get("Sigma", np.eye(2) * problem.target.get("sigma", 0) / 2),
-                     abstraction) if abstraction == "covariance" else np.r_[problem.target["mu"], problem.target["sigma"]]
+        g1 = problem.target.vector(problem.abstraction)
         plan = gp.plan(problem)
         assert plan.status == "optimal"
         exact = gp.geodesic_energy(problem.g0, g1, 2.0, 10, 2, abstraction)
         errors.append(abs(plan.energy - exact) / exact)
         geo = gp.Geodesic(problem.g0, g1, 2.0, d=2, abstraction=abstraction)
-        for t in np.linspace(0, 2, 13):
-            assert np.abs(plan(t) - geo(t)).max() <= 1e-6
-            assert np.abs(plan.rate(t) - geo.rate(t)).max() <= 1e-5 or t == 2.0
+        times = np.linspace(0, 2, 13)
+        assert np.abs(plan.sample(times) - np.array([geo(t) for t in times])).max() <= 1e-6
+        assert np.abs(plan.sample_rates(times[:-1]) - np.array([geo.rate(t) for t in times[:-1]])).max() <= 1e-5
     assert max(errors) <= 1e-8
 
 
 def test_geodesic_energy_is_the_full_state_minimum():
-    """DESIGN.md sec. 4: the minimum over *all* robot motions (IPOPT over the 2N coordinates, from
-    robots standing still) equals N W2^2 / T and the group plan's energy; the tracked run spends it."""
+    """docs/design.md sec. 4: the minimum over *all* robot motions (IPOPT over the 2N coordinates,
+    from robots standing still) equals N W2^2 / T and the group plan's energy; the run spends it."""
     problem = free_space("covariance", K=4)
     plan = gp.plan(problem)
-    g1 = gp.pack(problem.target["mu"], problem.target["Sigma"], "covariance")
+    g1 = problem.target.vector(problem.abstraction)
     still = np.repeat(PAPER_Q0[None], 5, axis=0)
     full = gp.full_state_optimum(problem, 4, warm_start=still)
     exact = gp.geodesic_energy(problem.g0, g1, 2.0, 10, 2, "covariance")
@@ -65,11 +67,11 @@ def test_waypoints_follow_an_intervals_override():
     """A waypoint at t = 3 of a 6 s mission sits on knot 30 of 60 and knot 60 of 120; with 20
     intervals t = 3 is knot 10; with 25 it is no knot at all, which is an input error."""
     problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
-    with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t = 3\.0 is not a knot for intervals = 25"):
+    with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t = 3 is not a knot for intervals = 25"):
         gp.plan(problem, intervals=25)
     with pytest.raises(gp.InputError, match="intervals must be a whole number"):
         gp.plan(problem, intervals=2.7)
-    plan = gp.plan(problem, intervals=120)
+    plan = gp.plan(problem, intervals=20)
     assert np.allclose(plan(3.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
 
 
@@ -83,9 +85,10 @@ def test_variance_abstraction_plans_and_tracks_collinear_robots():
     problem = gp.problem_from_dict(data)
     plan = gp.plan(problem)
     run = gp.track(problem, plan)
+    assert run.passed
     assert np.allclose(run.simulation.g[-1], [10.0, 0.0, 1.0], atol=1e-9)
     assert run.energy == pytest.approx(gp.geodesic_energy(problem.g0, [10, 0, 1], 1.0, 6, 2, "variance"), rel=1e-8)
-    with pytest.raises(gp.ProblemFileError, match="lambda_min"):
+    with pytest.raises(gp.ProblemFileError, match=r"robots: .*lambda_min"):
         gp.problem_from_dict({**data, "abstraction": "covariance", "target": {"mu": [10, 0], "Sigma": [[1, 0], [0, 1]]}})
 
 
@@ -98,9 +101,9 @@ def test_track_rejects_a_plan_for_other_robots():
 
 
 def test_rate_is_the_derivative_of_the_plan():
-    _, plan, _ = _tracked("obstacle_field")
+    """Central differences (h = 1e-6, error O(h^2)) of plan(t) inside the intervals equal plan.rate."""
+    problem, plan, _ = _tracked("paper_tunnel")
     h = 1e-6
-    # inside the intervals: the rate jumps at the knots, where the plan has corners
     for t in plan.times[:-1] + 0.37 * np.diff(plan.times):
         fd = (plan(t + h) - plan(t - h)) / (2 * h)
         assert np.abs(fd - plan.rate(t)).max() <= 1e-5 * max(1.0, np.abs(fd).max())
@@ -131,6 +134,7 @@ def test_grouping_and_speed_hold_in_the_tracked_run():
     assert max(pdist(q).max() for q in run.simulation.positions) <= 8.0 * (1 + 1e-6)
     assert plan.energy > plan_loose.energy
     assert run.simulation.speed_max.max() <= 12.0 * (1 + 1e-6)
+    assert run.passed and run_loose.passed
 
 
 def test_grouping_violated_at_start_is_reported():
@@ -147,110 +151,255 @@ def _tracked(name):
     return problem, plan, run
 
 
-PAPER_FIELDS_ENERGY = 865.0968476  # the two constant fields of sec. 4.1, in closed form (test_simulate)
-
-
 def test_paper_tunnel_mission():
     """Sec. 4.1's robots and tunnel, planned optimally: cheaper than the paper's hand-made fields
-    (865.1) and dearer than free space (N W2^2 / T = 673.9, the tunnel costs the difference)."""
+    (their energy from the closed form of test_simulate) and dearer than free space
+    (N W2^2 / T = 673.9: the tunnel costs the difference); tracked exactly."""
     problem, plan, run = _tracked("paper_tunnel")
-    free = gp.geodesic_energy(problem.g0, [15, 0, 0.4], 2.0, 10, 2, "variance")
-    assert free < plan.energy < PAPER_FIELDS_ENERGY
-    assert run.robots_outside == 0 and run.min_clearance > 0
-    assert run.energy == pytest.approx(plan.energy, rel=1e-2)
-    assert np.allclose(run.simulation.g[-1], [15, 0, 0.4], atol=1e-6)
+    free = gp.geodesic_energy(problem.g0, problem.target.vector(problem.abstraction), 2.0, 10, 2, problem.abstraction)
+    assert free < plan.energy < paper_energy_closed_form()
+    assert run.passed and run.exact and run.robots_outside == 0 and run.min_clearance > 0
+    assert run.energy == pytest.approx(plan.energy, rel=1e-9)
+    assert np.allclose(run.simulation.g[-1], problem.target.vector(problem.abstraction), atol=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["obstacle_field", "gather_spread", "s_bend"])
 def test_shipped_missions_tracked(name):
-    """Zero robots ever outside free space (checked for every robot at every integration step,
-    exact distances), realised energy within 1 % of the plan (measured: within 2e-4), and the
-    separation constraint met by every recorded pair at every control instant."""
+    """Every promise kept: no robot ever outside the free space (every robot, every step, exact
+    distances), the separation kept by every pair, tracked exactly (realised/planned energy 1 to
+    1e-9: knots on control instants), the target reached."""
     problem, plan, run = _tracked(name)
     assert plan.success
-    assert run.robots_outside == 0 and run.min_clearance > 0
-    assert abs(run.energy_ratio - 1) <= 1e-2
-    sep = problem.constraints["separation"]
+    assert run.passed, [p.line() for p in run.broken]
+    assert run.exact and abs(run.energy_ratio - 1) <= 1e-9
+    sep = problem.constraints.separation
     if sep is not None:
-        closest = min(pdist(q).min() for q in run.simulation.positions)
-        assert closest >= sep * (1 - 1e-6)
+        assert run.closest_pair >= sep * (1 - 1e-9)
     if name == "gather_spread":  # the waypoint: the tight formation in the gate at t = 3
         assert np.allclose(plan(3.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
 
 
-def test_s_bend_variance_is_infeasible_and_says_why():
-    problem = gp.load_problem(PROBLEMS / "s_bend.toml")
-    data = dict(problem.raw)
+def test_s_bend_variance_passes_with_the_exact_hull_but_not_as_a_circle():
+    """Under eq. (34) the thin formation only scales; its circle (rho*) is wider than the corridor
+    at t = 0, so the circle bound is refused before IPOPT runs, naming the cell and the remedy. The
+    robots' hull, which eq. (34) also moves exactly, passes: the formation, unrotated, fits the
+    30-degree leg (width 5.5 sin 30 + 1 cos 30 < 3.4 at the scale the separation allows)."""
+    data = gp.load_problem(PROBLEMS / "s_bend.toml").to_dict()
     data["abstraction"] = "variance"
-    data["target"] = {"mu": problem.raw["target"]["mu"], "sigma": 3.1458333333333335}
-    # the circle that holds the thin formation is already wider than the corridor at t = 0
+    data["target"] = {"mu": data["target"]["mu"], "sigma": 3.1458333333333335}
+    data["constraints"]["bound"] = "invariant"
     with pytest.raises(gp.InfeasibleProblemError, match=r"containment at t = 0: the initial enclosing circle.*"
-                                                        r"workspace\.corridor\[0\].*covariance abstraction"):
+                                                        r"workspace\.corridor\[0\].*bound = 'hull'"):
         gp.plan(gp.problem_from_dict(data))
-    # started in a wide hall instead, the circle still cannot shrink enough: separation forbids it
-    data["workspace"] = {**data["workspace"], "corridor": [[[-4.0, -3.0], [5.0, -3.0], [5.0, 3.0], [-4.0, 3.0]],
-                                                           *data["workspace"]["corridor"]]}
-    with pytest.raises(gp.InfeasibleProblemError, match=r"separation vs containment: workspace\.corridor\[1\] has "
-                                                        r"inscribed radius 1\.7.*radius 1\.957"):
-        gp.plan(gp.problem_from_dict(data))
+    data["constraints"]["bound"] = "hull"
+    problem = gp.problem_from_dict(data)
+    plan = gp.plan(problem)
+    assert plan.success
+    report = gp.verify(problem, plan, full_state=False)
+    assert report["plan_free_space"].passed and report["plan_separation"].passed
 
 
+@pytest.mark.slow
 def test_swarm_100k_mission():
     """N = 10^5 through a corridor: plans (the OCP does not grow with N) and tracks with every
     robot inside the free space at every step."""
     problem, plan, run = _tracked("swarm_100k")
     assert problem.n_robots == 100_000
-    assert run.robots_outside == 0 and run.min_clearance > 0
-    assert abs(run.energy_ratio - 1) <= 1e-2
+    assert run.passed and run.robots_outside == 0 and run.min_clearance > 0
+    assert abs(run.energy_ratio - 1) <= 1e-9
     # every robot kept at 11 instants; the last one is the plan's target state
     assert run.snapshots.shape == (11, 100_000, 2) and np.isfinite(run.snapshots).all()
     final = gp.group_state(run.snapshots[-1].astype(float))
-    assert np.allclose(final.mu, problem.target["mu"], atol=1e-4)
-    assert np.allclose(final.Sigma, problem.target["Sigma"], atol=1e-4)  # float32 storage
+    assert np.allclose(final.mu, problem.target.mu, atol=1e-4)
+    assert np.allclose(final.Sigma, problem.target.Sigma, atol=1e-4)  # float32 storage
 
 
-def test_infeasible_mission_names_constraint_cell_and_time():
-    """gather_spread with a separation of 0.3: the gate (half-width 1) is then too narrow."""
-    problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
-    data = dict(problem.raw)
-    data["constraints"] = {**data["constraints"], "separation": 0.3}
-    data["waypoints"] = []
+def test_infeasible_mission_names_constraint_and_time():
+    """A speed limit of 1 for a 10 m move in 2 s: IPOPT proves infeasibility, and the error names
+    the constraint family and the time, not a generic failure."""
+    problem = free_space("covariance", K=8, constraints={"max_speed": 1.0})
     with pytest.raises(gp.InfeasibleProblemError) as info:
-        gp.plan(gp.problem_from_dict(data))
+        gp.plan(problem)
     msg = str(info.value)
-    assert "constraint" in msg and "t = " in msg and ("corridor" in msg or "separation" in msg)
+    assert "speed" in msg and "t = " in msg
 
 
 def test_initial_set_outside_first_cell_is_named():
     """The paper's bound sqrt(N sigma) at t = 0 is a circle of radius 8.5: it does not fit the
     tunnel mission's first cell, and the error says so and what to do."""
-    problem = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
-    data = dict(problem.raw)
-    data["constraints"] = {"bound": "paper"}
-    with pytest.raises(gp.InfeasibleProblemError, match=r"containment at t = 0.*leaves workspace\.corridor\[0\].*'invariant'"):
+    data = gp.load_problem(PROBLEMS / "paper_tunnel.toml").to_dict()
+    data["constraints"]["bound"] = "paper"
+    with pytest.raises(gp.InfeasibleProblemError, match=r"containment at t = 0.*leaves workspace\.corridor\[0\].*"
+                                                        r"'hull'"):
         gp.plan(gp.problem_from_dict(data))
 
 
 def test_plan_round_trips_through_json():
     plan = gp.plan(free_space("variance", K=5))
     again = gp.Plan.from_dict(plan.to_dict())
-    for t in (0.0, 0.3, 1.7, 2.0):
-        assert np.allclose(again(t), plan(t)) and np.allclose(again.rate(t), plan.rate(t))
+    times = [0.0, 0.3, 1.7, 2.0]
+    assert np.allclose(again.sample(times), plan.sample(times)) and np.allclose(again.sample_rates(times),
+                                                                              plan.sample_rates(times))
 
 
 def test_target_region_and_worst_case_bound():
     """A target region instead of a state: the final ellipse (bound N - 1, Samuelson) lies inside
     it, and the plan costs no more than a feasible candidate in closed form: the geodesic to the
-    region's centre with the start's shape scaled to fit (DESIGN.md sec. 4)."""
+    region's centre with the start's shape scaled to fit (docs/design.md sec. 4)."""
     region = [[12.0, -3.0], [20.0, -3.0], [20.0, 5.0], [12.0, 5.0]]
     problem = free_space("covariance", K=6, target={"region": region}, constraints={"bound": "worst_case"})
     plan = gp.plan(problem)
     assert problem.rho == 9.0
     mu, Sigma = gp.unpack(plan(plan.T), 2, "covariance")
-    poly = gp.geometry.ConvexPolygon(region)
+    poly = gp.ConvexPolygon(region)
     reach = np.sqrt(9.0 * np.einsum("ij,jk,ik->i", poly.A, Sigma, poly.A))
     assert np.all(poly.A @ mu + reach <= poly.b + 1e-6)
     S0 = gp.group_state(PAPER_Q0).Sigma
     c = 4.0 / (3.0 * np.sqrt(np.linalg.eigvalsh(S0)[-1]))  # sqrt(9 lambda_max(c^2 S0)) = 4, the half-width
     candidate = gp.geodesic_energy(problem.g0, gp.pack([16.0, 1.0], c**2 * S0, "covariance"), 2.0, 10, 2, "covariance")
     assert plan.energy <= candidate * (1 + 1e-9)
+
+
+# ----------------------------------------------------------------------------- issue: feasible missions plan
+def _square_of_robots(bound):
+    """A 5 x 5 grid that fills a 4 x 4 square cell up to 0.05 of its walls: every robot is inside,
+    but the ellipse rho* (through the corner robots) pokes out of the square's sides."""
+    xs = np.linspace(0.05, 3.95, 5)
+    q = np.array([[x, y] for x in xs for y in xs])
+    data = {"abstraction": "covariance", "robots": {"positions": q.tolist()}, "horizon": {"T": 2.0},
+            "target": {"mu": [10.0, 2.0], "Sigma": [[1.0, 0.0], [0.0, 1.0]]},
+            "workspace": {"bounds": [[0.0, 14.0], [0.0, 4.0]],
+                          "corridor": [[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]],
+                                       [[2.0, 0.0], [14.0, 0.0], [14.0, 4.0], [2.0, 4.0]]]},
+            "constraints": {"bound": bound}, "solver": {"intervals": 10}}
+    return gp.problem_from_dict(data)
+
+
+def test_robots_inside_but_ellipse_outside_plan_with_the_hull():
+    """The rho* ellipse leaves the first cell at t = 0 (refused, as before); the exact hull bound,
+    the default, plans it, and every robot's planned segment is in the free space at every t
+    (checked per robot, exactly)."""
+    with pytest.raises(gp.InfeasibleProblemError, match="containment at t = 0"):
+        gp.plan(_square_of_robots("invariant"))
+    problem = _square_of_robots("hull")
+    plan = gp.plan(problem)
+    assert plan.success and plan.bound == "hull"
+    assert gp.verify(problem, plan, full_state=False)["plan_free_space"].passed
+
+
+def test_robots_exactly_on_a_wall_are_accepted():
+    """Clearance 0 up to rounding (a robot on the boundary) is inside, within 1e-9 of the
+    workspace's size; 1e-6 outside is refused naming the robot."""
+    q = PAPER_Q0.copy()
+    q[0] = [2.0, 7.0 - 1e-17]  # on the line y = 7 - 0 (the bounds' top after the shift below)
+    data = {"abstraction": "variance", "robots": {"positions": q.tolist()}, "horizon": {"T": 1.0},
+            "target": {"mu": [5.0, 5.0], "sigma": 1.0}, "workspace": {"bounds": [[2.0, 20.0], [3.0, 9.0]]}}
+    problem = gp.problem_from_dict(data)  # robots at x = 2 (robot 7) and y = 3 (robot 2) lie on walls
+    assert problem.workspace.clearance(problem.q0).min() <= 0
+    assert gp.plan(problem).success
+    data["robots"]["positions"][7] = [2.0 - 1e-6, 7.0]
+    with pytest.raises(gp.ProblemFileError, match=r"robots: .*robot 7"):
+        gp.problem_from_dict(data)
+
+
+# ----------------------------------------------------------------------------- issue: say what went wrong
+def test_iteration_limit_is_its_own_error():
+    """Three IPOPT iterations cannot plan the paper's tunnel (it takes 8): the error says so and what
+    to do, instead of calling the mission infeasible."""
+    problem = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    problem = problem.replace(solver=problem.solver.replace(max_iter=3))
+    with pytest.raises(gp.IterationLimitError, match=r"raise solver\.max_iter \(now 3\)"):
+        gp.plan(problem)
+    plan = gp.plan(problem, raise_on_failure=False)
+    assert plan.status == "iteration_limit" and not plan.success
+
+
+def test_targets_that_cannot_be_reached_are_named_before_solving():
+    base = free_space("covariance", K=6).to_dict()
+    base["workspace"] = {"bounds": [[-2.0, 22.0], [-8.0, 12.0]],
+                         "corridor": [[[-2.0, -8.0], [12.0, -8.0], [12.0, 12.0], [-2.0, 12.0]],
+                                      [[6.0, -2.2], [22.0, -2.2], [22.0, 2.2], [6.0, 2.2]]]}
+    outside = {**base, "target": {"mu": [30.0, 0.0], "Sigma": [[0.5, 0], [0, 0.5]]}}
+    with pytest.raises(gp.ProblemFileError, match=r"target\.mu: \[30\.0, 0\.0\] lies outside workspace\.bounds"):
+        gp.problem_from_dict(outside)
+    # Sigma so large that even the thinnest formation with these moments (std 2.65 along y, and at
+    # least std / sqrt(N - 1) of reach) cannot fit the strip of half-width 2.2 at x = 20
+    wide = {**base, "target": {"mu": [20.0, 0.0], "Sigma": [[0.3, 0], [0, 60.0]]}}
+    with pytest.raises(gp.InfeasibleProblemError, match=r"target: the formation .* fits in no free cell"):
+        gp.plan(gp.problem_from_dict(wide))
+    # a target formation that overlaps a disc for every orientation
+    disc = {**base, "target": {"mu": [16.0, 0.0], "Sigma": [[0.5, 0], [0, 0.5]]}}
+    disc["workspace"] = {**base["workspace"], "discs": [{"center": [16.0, 0.3], "radius": 0.5}]}
+    with pytest.raises(gp.InfeasibleProblemError, match=r"target: .*cannot be clear of workspace\.discs\[0\]"):
+        gp.plan(gp.problem_from_dict(disc))
+
+
+def test_equalities_and_the_speed_margin_are_reported():
+    """The target's and the step maps' equalities appear in the margins (as residuals), and the
+    speed limit keeps a relative margin of 1e-6: no robot exceeds it at all (exact per robot)."""
+    problem = free_space("covariance", K=8, constraints={"max_speed": 8.0})
+    plan = gp.plan(problem)
+    assert {"target", "step map symmetry", "speed"} <= set(plan.margins)
+    assert abs(plan.margins["target"]["min"]) <= 1e-7
+    v = plan.robot_velocities(plan.times[:-1])
+    assert np.sqrt((v**2).sum(axis=2)).max() <= 8.0
+
+
+def test_library_calls_validate_their_arguments():
+    problem = free_space("variance", K=4)
+    with pytest.raises(gp.InputError, match="mission must be a groupplan.Mission"):
+        gp.plan(None)
+    with pytest.raises(gp.InputError, match=r"horizon\.T must be > 0; got -1"):
+        problem.replace(T=-1.0)
+    with pytest.raises(gp.InputError, match="unknown field"):
+        problem.replace(horizon=3)
+
+
+# ----------------------------------------------------------------------------- the planner is an object
+def test_a_built_program_is_solved_again_without_a_rebuild():
+    """A perturbed start, a new target and a new horizon re-solve the built program (one build);
+    each answer equals a fresh plan of the changed mission to IPOPT's tolerance."""
+    problem = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    ocp = gp.GroupOCP(problem)
+    first = ocp.solve()
+    q = problem.q0 + np.random.default_rng(1).normal(scale=0.02, size=problem.q0.shape)
+    again = ocp.solve(start=q)
+    moved = ocp.solve(target=gp.Target(mu=[15.0, 0.5], sigma=0.5))
+    longer = ocp.solve(T=2.5)
+    assert ocp.builds == 1 and not again.info["rebuilt"] and first.info["rebuilt"]
+    assert again.energy == pytest.approx(gp.plan(problem.replace(robots=q)).energy, rel=1e-6)
+    assert moved.energy == pytest.approx(gp.plan(problem.replace(target=gp.Target(mu=[15.0, 0.5], sigma=0.5))).energy,
+                                         rel=1e-6)
+    assert longer.T == 2.5 and longer.energy < first.energy  # more time, less energy (energy ~ 1/T)
+
+
+def test_separation_is_certified_for_every_pair_at_every_t():
+    """gather_spread: the closest pair over every interval, by brute force over all 1770 pairs and
+    the exact minimum of each pair's quadratic, is at least the separation."""
+    problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
+    plan = gp.plan(problem, intervals=20)
+    dev = problem.q0 - problem.q0.mean(axis=0)
+    worst = min(gp.pairs.all_pairs_minimum(dev, plan.Phi[j], plan.Phi[j + 1])[1].min() for j in range(plan.K))
+    assert worst >= problem.constraints.separation * (1 - 1e-9)
+    assert plan.margins["separation (every pair, every t)"]["min"] >= -1e-9
+
+
+def test_the_program_does_not_grow_with_n():
+    """The same formation (a square grid in the same square) of 100 and 1600 robots through the same
+    L-corridor with a separation: the same program, variable for variable and row for row (the
+    hull has 4 vertices either way and the pair slots are capped), and both plans certified."""
+    sizes = []
+    for side in (10, 40):
+        xs = np.linspace(0.0, 3.0, side)
+        q = np.array([[x, y] for x in xs for y in xs])
+        data = {"abstraction": "covariance", "robots": {"positions": q.tolist()}, "horizon": {"T": 4.0},
+                "target": {"mu": [3.5, 12.0], "Sigma": [[0.2, 0], [0, 0.2]]},
+                "workspace": {"bounds": [[-1, 8], [-1, 15]], "corridor": [[[-1, -1], [8, -1], [8, 4], [-1, 4]],
+                                                                           [[2, -1], [5, -1], [5, 15], [2, 15]]]},
+                "constraints": {"separation": 0.03}, "solver": {"intervals": 12}}
+        ocp = gp.GroupOCP(gp.problem_from_dict(data))
+        plan = ocp.solve()
+        assert plan.success and plan.margins["separation (every pair, every t)"]["min"] >= -1e-9
+        sizes.append((ocp.nlp.nx, ocp.nlp.ng))
+    assert sizes[0] == sizes[1]

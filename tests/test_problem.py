@@ -62,7 +62,7 @@ BAD = [
     pytest.param(BASE + "corridor = [[[-2, -3], [2, -3], [2, 3], [-2, 3]], [[3, -1], [8, -1], [8, 1], [3, 1]]]\n", r"workspace\.corridor\[1\]: does not overlap cell 0", id="cells-apart"),
     pytest.param(BASE.replace("positions = [[0, 0], [1, 0], [0, 1], [1, 1.2]]", "positions = [[0, 0], [1, 1], [2, 2], [3, 3]]"), r"robots: .*lambda_min\(Sigma\)/trace\(Sigma\)", id="collinear-robots"),
     pytest.param(BASE.replace("T = 2.0", "T_min = 1.0\nT_max = 3.0"), r"horizon: a free horizon \(T_min, T_max\) needs cost = \"time\"", id="free-T-needs-time"),
-    pytest.param(BASE + "\n[constraints]\nseparation = 2.0\ngrouping = 1.0\n", r"constraints: separation \(2\.0\) must be smaller than grouping", id="sep-above-grouping"),
+    pytest.param(BASE + "\n[constraints]\nseparation = 2.0\ngrouping = 1.0\n", r"constraints: separation \(2\) must be smaller than grouping \(1\)", id="sep-above-grouping"),
     pytest.param(BASE.replace("[robots]\n", "[robots]\ncount = 10\n"), r"robots:", id="positions-and-count"),
     pytest.param("abstraction = ", r"not valid TOML", id="bad-toml"),
 ]

@@ -211,7 +211,7 @@ def test_degenerate_collapse_raises_with_time():
     q0 = _cloud()
     gs = gp.group_state(q0)
     q0 = (q0 - gs.mu) @ np.linalg.inv(np.linalg.cholesky(gs.Sigma)).T
-    with pytest.raises(gp.SimulationError, match=r"t = (0\.99|1)\b.*(degenerate|left G)"):
+    with pytest.raises(gp.SimulationError, match=r"t = (0\.99|1)\b.*(degenerate|outside G)"):
         gp.simulate(q0, gp.Track(ref), 1.5, control_period=0.01)
 
 

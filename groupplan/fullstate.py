@@ -1,0 +1,237 @@
+"""The full-state optimum: minimum energy over all N*d robot coordinates, no abstraction.
+
+An independent reference for the group plan (CasADi + IPOPT through the same NLP builder as the
+planner). Every robot moves with its own constant velocity on each of the K intervals (the
+energy-optimal motion between two positions is a straight line at constant speed, so this loses
+nothing at the knots); the robots' moments at T (and at the waypoints) must equal the target's.
+With ``constrained=True`` it carries every constraint the group plan meets, each at least as
+strong, and each exact over whole intervals:
+
+* each robot's disc stays in a cell of the corridor during each interval, by its *own* cell
+  schedule (where that robot is on the group plan, then improved from the solution itself);
+* each robot is clear of every obstacle by a separating line per (robot, obstacle, interval);
+* every pair keeps the separation over every interval: a separating line between the origin and
+  the pair's relative segment, for the pairs that come close (added until none is left out);
+* each robot's speed, the grouping bound at the knots, the waypoints' moments.
+
+IPOPT is local: the energy found is an upper bound of the true full-state optimum. The price of
+the abstraction reported (group energy / full-state energy) is therefore a lower bound of the
+true price of this group plan relative to the best motion of the individual robots.
+"""
+
+import numpy as np
+
+from .errors import InputError
+from .pairs import interval_minimum
+from .planner.nlp import NLP
+
+__all__ = ["full_state_optimum", "FULL_STATE_MAX_ROBOTS"]
+
+#: Largest N for which the full-state optimum is computed (its size grows like N^2 K).
+FULL_STATE_MAX_ROBOTS = 20
+
+
+def _cell_schedule(mission, knots):
+    """Per robot and interval, the cell that holds the robot's segment with the most room."""
+    ws, r = mission.workspace, mission.robot_radius
+    cells = ws.free_cells
+    K, N = knots.shape[0] - 1, knots.shape[1]
+    out = np.zeros((N, K), int)
+    for j in range(K):
+        slack = np.stack([np.minimum(c.signed_clearance(knots[j]), c.signed_clearance(knots[j + 1])) - r
+                          for c in cells], axis=1)
+        out[:, j] = np.argmax(slack, axis=1)
+    return out
+
+
+def _build(mission, K, T, schedule, pairs, constrained):
+    import casadi as ca
+
+    q0 = mission.q0
+    N = q0.shape[0]
+    nlp = NLP()
+    X = nlp.var("q", 2, N * K)  # columns: robot i at knot k is column (k - 1) N + i
+    Q = [ca.DM(q0.T)] + [X[:, (k - 1) * N:k * N] for k in range(1, K + 1)]
+    h = T / K
+    energy = sum(ca.sumsqr(Q[k + 1] - Q[k]) for k in range(K)) / h
+    ab, r = mission.abstraction, mission.robot_radius
+
+    def moments_equal(k, state, label):
+        P = Q[k]
+        m = ca.sum2(P) / N
+        dv = P - ca.repmat(m, 1, N)
+        S = dv @ dv.T / N
+        if state.mu is not None:
+            nlp.eq(m - ca.DM(state.mu), label, (label, k))
+        if state.spread is not None:
+            if np.ndim(state.spread) == 0:
+                nlp.eq(S[0, 0] + S[1, 1] - state.spread, label, (label, k))
+            else:
+                St = state.spread
+                nlp.eq(ca.vertcat(S[0, 0], S[0, 1], S[1, 1]) - ca.DM([St[0, 0], St[0, 1], St[1, 1]]), label, (label, k))
+        if state.region is not None:
+            reg = state.region
+            nlp.geq(ca.vec(ca.repmat(ca.DM(reg.b), 1, N) - ca.DM(reg.A) @ P) - r, label, (label, k))
+
+    moments_equal(K, mission.target, "target")
+    if not constrained:
+        return nlp, energy, Q
+    ws = mission.workspace
+    cells = ws.free_cells
+    for wp in mission.waypoints:
+        moments_equal(int(round(wp.t / T * K)), wp, wp.name)
+    for j in range(K):
+        for k in (j, j + 1):
+            if k == 0:
+                continue
+            for c in np.unique(schedule[:, j]):
+                who = np.flatnonzero(schedule[:, j] == c).tolist()
+                cell = cells[int(c)]
+                P = Q[k][:, who]
+                nlp.geq(ca.vec(ca.repmat(ca.DM(cell.b), 1, len(who)) - ca.DM(cell.A) @ P) - r, "corridor",
+                        (f"{cell.name}", k))
+    obstacles = ws.obstacles
+    if obstacles:
+        TH = nlp.var("theta", len(obstacles) * N, K)
+        for o, obs in enumerate(obstacles):
+            for j in range(K):
+                for i in range(N):
+                    th = TH[o * N + i, j]
+                    n = ca.vertcat(ca.cos(th), ca.sin(th))
+                    for k in (j, j + 1):
+                        qi = Q[k][:, i]
+                        if hasattr(obs, "vertices"):
+                            nlp.geq(ca.DM(obs.vertices) @ n - ca.dot(n, qi) - r, "obstacles", (obs.name, k))
+                        else:
+                            nlp.geq(ca.dot(n, ca.DM(obs.centre) - qi) - obs.radius - r, "obstacles", (obs.name, k))
+    c = mission.constraints
+    if c.max_speed is not None:
+        for j in range(K):
+            nlp.geq((c.max_speed * h) ** 2 - ca.sum1((Q[j + 1] - Q[j]) ** 2).T, "speed", ("robot speed", j))
+    if c.grouping is not None:
+        ia, ib = np.triu_indices(N, 1)
+        for k in range(1, K + 1):
+            d = Q[k][:, ia.tolist()] - Q[k][:, ib.tolist()]
+            nlp.geq(c.grouping**2 - ca.sum1(d**2).T, "grouping", ("max distance", k))
+    if c.separation is not None and len(pairs):
+        PS = nlp.var("psi", len(pairs), 1)
+        for p, (j, a, b) in enumerate(pairs):
+            n = ca.vertcat(ca.cos(PS[p]), ca.sin(PS[p]))
+            for k in (j, j + 1):
+                nlp.geq(ca.dot(n, Q[k][:, a] - Q[k][:, b]) - c.separation, "separation", (f"robots {a}, {b}", k))
+    return nlp, energy, Q
+
+
+def _close_pairs(knots, sep, factor):
+    """(interval, i, j) of every pair closer than factor * sep over the interval (exact minima)."""
+    K, N = knots.shape[0] - 1, knots.shape[1]
+    ia, ib = np.triu_indices(N, 1)
+    out = []
+    for j in range(K):
+        m, _ = interval_minimum(knots[j, ia] - knots[j, ib], knots[j + 1, ia] - knots[j + 1, ib])
+        for p in np.flatnonzero(m < factor * sep):
+            out.append((j, int(ia[p]), int(ib[p])))
+    return out
+
+
+def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None, rounds=3):
+    """Minimum total energy over all N*d robot coordinates (no abstraction), CasADi + IPOPT.
+
+    Parameters
+    ----------
+    mission : Mission
+        N <= :data:`FULL_STATE_MAX_ROBOTS`; a target with a group state or a region.
+    K : int
+        Intervals (each robot moves at constant velocity within each).
+    constrained : bool, keyword-only
+        Carry the mission's constraints (see the module docstring); otherwise free space.
+    warm_start : (K + 1, N, 2) array_like, optional, keyword-only
+        Initial robot positions at the knots (also the first cell schedule); default the
+        free-space optimum (every robot on a straight line to ``mu1 + T_map d_i(0)``).
+    T : float, optional, keyword-only
+        Horizon (default the mission's).
+    rounds : int, keyword-only
+        Rounds of "solve, re-derive each robot's cells and the close pairs from the solution".
+
+    Returns
+    -------
+    dict
+        ``energy``, ``status``, ``success``, ``solve_time``, ``q`` (K + 1, N, 2), ``rounds``,
+        ``separation`` (the exact closest pair over every interval, or None).
+    """
+    q0 = mission.q0
+    N = q0.shape[0]
+    if N > FULL_STATE_MAX_ROBOTS:
+        raise InputError(f"full_state_optimum: N = {N} robots; at most {FULL_STATE_MAX_ROBOTS} (its size grows like "
+                         f"N^2 K)")
+    T = mission.T if T is None else T
+    if warm_start is None:
+        warm_start = _straight_lines(mission, K, T)
+    knots = np.asarray(warm_start, dtype=float)
+    if knots.shape != (K + 1, N, 2):
+        raise InputError(f"warm_start must have shape ({K + 1}, {N}, 2); got {knots.shape}")
+    sep = mission.constraints.separation
+    best, t_total = None, 0.0
+    pairs = _close_pairs(knots, sep, 2.0) if constrained and sep is not None else []
+    for rnd in range(max(1, rounds)):
+        schedule = _cell_schedule(mission, knots)
+        nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained)
+        comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000})
+        init = {"q": knots[1:].transpose(2, 0, 1).reshape(2, K * N)}
+        if "psi" in nlp.blocks:
+            ang = []
+            for j, a, b in pairs:
+                mid = knots[j, a] - knots[j, b] + knots[j + 1, a] - knots[j + 1, b]
+                ang.append(np.arctan2(mid[1], mid[0]))
+            init["psi"] = np.array(ang)
+        if "theta" in nlp.blocks:
+            obs = mission.workspace.obstacles
+            th = np.zeros((len(obs) * N, K))
+            for o, ob in enumerate(obs):
+                mid = 0.5 * (knots[:-1] + knots[1:])  # (K, N, 2)
+                d = ob.centre - mid
+                th[o * N:(o + 1) * N] = np.arctan2(d[..., 1], d[..., 0]).T
+            init["theta"] = th
+        sol = comp.solve(comp.initial(init), np.zeros(0))
+        t_total += sol.solve_time
+        q = nlp.blocks["q"].read(sol.x).reshape(2, K, N).transpose(1, 2, 0)
+        q = np.concatenate([q0[None], q])
+        result = {"energy": float(sol.f), "status": sol.status,
+                  "success": sol.status in ("optimal", "inaccurate"), "q": q}
+        if result["success"] and (best is None or result["energy"] < best["energy"] - 1e-12 * abs(best["energy"])):
+            best = result
+        if not constrained:
+            break
+        missing = [p for p in _close_pairs(q, sep, 1.0) if p not in pairs] if sep is not None else []
+        new_schedule = _cell_schedule(mission, q)
+        if not missing and np.array_equal(new_schedule, schedule) and rnd:
+            break
+        pairs = sorted(set(pairs) | set(missing))
+        knots = q if result["success"] else knots
+    best = best or result
+    best["solve_time"] = t_total
+    best["rounds"] = rnd + 1
+    if sep is not None and constrained:
+        K1, n1 = best["q"].shape[0] - 1, best["q"].shape[1]
+        ia, ib = np.triu_indices(n1, 1)
+        best["separation"] = min(float(interval_minimum(best["q"][j, ia] - best["q"][j, ib],
+                                                        best["q"][j + 1, ia] - best["q"][j + 1, ib])[0].min())
+                                 for j in range(K1))
+    else:
+        best["separation"] = None
+    return best
+
+
+def _straight_lines(mission, K, T):
+    """Every robot on a straight line to the free-space optimum's end (docs/design.md sec. 4)."""
+    from .geodesic import Geodesic
+
+    ab, tgt = mission.abstraction, mission.target
+    dev0 = mission.q0 - mission.q0.mean(axis=0)
+    if tgt.has_state:
+        geo = Geodesic(mission.g0, tgt.vector(ab), T, d=2, abstraction=ab)
+        return np.array([geo.affine(t)[0] + dev0 @ geo.affine(t)[1].T for t in np.linspace(0, T, K + 1)])
+    centre = tgt.region.chebyshev()[0]
+    mu0 = mission.q0.mean(axis=0)
+    return np.array([mu0 + s * (centre - mu0) + dev0 for s in np.linspace(0, 1, K + 1)])
+

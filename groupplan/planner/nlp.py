@@ -1,0 +1,215 @@
+"""A small builder of CasADi SX nonlinear programs, solved by IPOPT through ``nlpsol``.
+
+SX expression graphs evaluate much faster than Opti's MX ones for problems made of many small
+scalar constraints, as the planner's are (measured 0.016 s against 0.17 s a solve). Decision
+variables and parameters are declared in blocks; initial values are given by block (by index,
+never by matching names); every constraint row is tagged with its family and where it applies,
+inequalities and equalities alike, so that margins and failure messages can name them.
+
+The program is built once (:meth:`NLP.compile`) and solved many times with new parameter values,
+initial points and multipliers (:meth:`Compiled.solve`).
+"""
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["NLP", "Compiled", "STATUSES", "status_of"]
+
+#: The vocabulary of a solve's status, with the IPOPT return statuses each one covers.
+STATUSES = {
+    "optimal": ("Solve_Succeeded",),
+    "inaccurate": ("Solved_To_Acceptable_Level",),
+    "infeasible": ("Infeasible_Problem_Detected", "Local_Infeasibility", "Restoration_Failed"),
+    "iteration_limit": ("Maximum_Iterations_Exceeded", "Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"),
+    "failed": (),
+}
+
+
+def status_of(ipopt_status):
+    """One word of :data:`STATUSES` for an IPOPT return status."""
+    for ours, theirs in STATUSES.items():
+        if ipopt_status in theirs:
+            return ours
+    return "failed"
+
+
+@dataclass
+class Block:
+    """A block of variables or parameters: its symbol and its slice of the flat vector."""
+
+    sym: object
+    start: int
+    stop: int
+    shape: tuple
+
+    def flat(self, value):
+        """``value`` laid out as this block's part of the flat vector (column-major, as ``vec``)."""
+        value = np.asarray(value, dtype=float)
+        n = self.stop - self.start
+        if value.size == n:
+            return value.reshape(self.shape, order="F" if value.shape == self.shape else "C").ravel(order="F")
+        if value.size == 1:
+            return np.full(n, float(value.ravel()[0]))
+        raise ValueError(f"a value of shape {value.shape} for a block of shape {self.shape}")
+
+    def read(self, flat):
+        """This block's values, shaped, from a flat vector."""
+        return np.asarray(flat[self.start:self.stop]).reshape(self.shape, order="F")
+
+
+@dataclass
+class Tag:
+    family: str
+    where: object
+    start: int
+    stop: int
+    equality: bool
+
+
+class NLP:
+    """Builder: ``var`` / ``param`` blocks, ``geq`` / ``eq`` rows, then :meth:`compile`."""
+
+    def __init__(self):
+        import casadi as ca
+
+        self.ca = ca
+        self._x, self._p, self._g = [], [], []
+        self.lbx, self.ubx, self.x0 = [], [], []
+        self.tags = []
+        self.nx = self.np = self.ng = 0
+        self.blocks = {}
+        self.params = {}
+
+    def var(self, name, n, m=1, lb=-np.inf, ub=np.inf):
+        """A (n, m) block of decision variables with bounds."""
+        sym = self.ca.SX.sym(name, n, m)
+        block = Block(sym, self.nx, self.nx + n * m, (n, m))
+        self._x.append(self.ca.vec(sym))
+        self.lbx.append(np.full(n * m, lb, dtype=float))
+        self.ubx.append(np.full(n * m, ub, dtype=float))
+        self.x0.append(np.zeros(n * m))
+        self.nx += n * m
+        self.blocks[name] = block
+        return sym
+
+    def param(self, name, n, m=1):
+        """A (n, m) block of parameters: values given at each solve, no rebuild."""
+        sym = self.ca.SX.sym(name, n, m)
+        self.params[name] = Block(sym, self.np, self.np + n * m, (n, m))
+        self._p.append(self.ca.vec(sym))
+        self.np += n * m
+        return sym
+
+    def _rows(self, expr, family, where, equality):
+        e = self.ca.vec(self.ca.SX(expr))
+        n = e.numel()
+        if n == 0:
+            return
+        self._g.append(e)
+        self.tags.append(Tag(family, where, self.ng, self.ng + n, equality))
+        self.ng += n
+
+    def geq(self, expr, family, where):
+        """Rows ``expr >= 0``, tagged."""
+        self._rows(expr, family, where, False)
+
+    def eq(self, expr, family, where):
+        """Rows ``expr == 0``, tagged (write ``a - b`` for ``a == b``; b may be a parameter)."""
+        self._rows(expr, family, where, True)
+
+    def compile(self, objective, ipopt_options):
+        """Build the IPOPT solver once; returns a :class:`Compiled`."""
+        ca = self.ca
+        t0 = time.perf_counter()
+        X = ca.vertcat(*self._x)
+        P = ca.vertcat(*self._p) if self._p else ca.SX(0, 1)
+        G = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
+        solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": objective, "g": G},
+                           {"print_time": False, "ipopt": ipopt_options})
+        lbg = np.zeros(self.ng)
+        ubg = np.full(self.ng, np.inf)
+        for tag in self.tags:
+            if tag.equality:
+                ubg[tag.start:tag.stop] = 0.0
+        return Compiled(nlp=self, solver=solver, X=X, P=P, G=G, objective=objective, lbg=lbg, ubg=ubg,
+                        lbx=np.concatenate(self.lbx) if self.lbx else np.zeros(0),
+                        ubx=np.concatenate(self.ubx) if self.ubx else np.zeros(0),
+                        build_time=time.perf_counter() - t0)
+
+
+@dataclass
+class Solution:
+    x: np.ndarray
+    g: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    f: float
+    ipopt_status: str
+    status: str
+    iterations: int
+    solve_time: float
+
+
+@dataclass
+class Compiled:
+    """A built program: solve it with new parameters and initial values."""
+
+    nlp: NLP
+    solver: object
+    X: object
+    P: object
+    G: object
+    objective: object
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    build_time: float
+
+    def pack_params(self, values):
+        """Flat parameter vector from ``{name: value}`` (every block required)."""
+        p = np.zeros(self.nlp.np)
+        missing = set(self.nlp.params) - set(values)
+        if missing:
+            raise KeyError(f"parameters without a value: {sorted(missing)}")
+        for name, block in self.nlp.params.items():
+            p[block.start:block.stop] = block.flat(values[name])
+        return p
+
+    def initial(self, values):
+        """Flat initial point: the builder's zeros, overwritten block by block from ``{name: value}``."""
+        x0 = np.concatenate(self.nlp.x0) if self.nlp.x0 else np.zeros(0)
+        for name, value in values.items():
+            block = self.nlp.blocks[name]
+            x0[block.start:block.stop] = block.flat(value)
+        return np.clip(x0, self.lbx, self.ubx)
+
+    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, options=None):
+        args = dict(x0=x0, p=p, lbg=self.lbg, ubg=self.ubg, lbx=self.lbx, ubx=self.ubx)
+        if lam_g0 is not None:
+            args["lam_g0"] = lam_g0
+        if lam_x0 is not None:
+            args["lam_x0"] = lam_x0
+        t0 = time.perf_counter()
+        res = self.solver(**args)
+        solve_time = time.perf_counter() - t0
+        stats = self.solver.stats()
+        ipopt_status = stats.get("return_status", "unknown")
+        return Solution(x=np.asarray(res["x"]).ravel(), g=np.asarray(res["g"]).ravel(),
+                        lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
+                        f=float(res["f"]), ipopt_status=ipopt_status, status=status_of(ipopt_status),
+                        iterations=int(stats.get("iter_count", -1)), solve_time=solve_time)
+
+    def families(self, g):
+        """Slack (inequalities) and residual (equalities, as minus |residual|) of every row at g,
+        grouped by family: ``{family: (values, wheres)}``; > 0 satisfied."""
+        out = {}
+        for tag in self.nlp.tags:
+            vals = g[tag.start:tag.stop]
+            vals = -np.abs(vals) if tag.equality else vals
+            v, w = out.setdefault(tag.family, ([], []))
+            v.extend(vals.tolist())
+            w.extend([tag.where] * (tag.stop - tag.start))
+        return {k: (np.asarray(v), w) for k, (v, w) in out.items()}

@@ -1,0 +1,724 @@
+"""The mission's optimal-control problem on G: built once, solved many times (CasADi + IPOPT).
+
+Parametrisation (docs/design.md sec. 6)
+----------------------------------------
+Under the decoupled law every robot moves by one affine map, ``q_i(t) = mu(t) + Phi(t) d_i(0)``.
+The decision variables are that map at the knots 1..K (knot 0 is the robots' own configuration):
+``mu_k`` and ``Phi_k`` (2 x 2 for the covariance abstraction, a scale ``phi_k I`` for the variance
+one), linear in t between knots. The decoupled law moves the robots along exactly this path when
+every step map ``Phi_{j+1} Phi_j^{-1}`` is symmetric positive definite, which is imposed. Then every
+robot moves on a straight segment at constant speed within an interval, the exact total energy is
+``N sum_j (|mu_{j+1} - mu_j|^2 + |(Phi_{j+1} - Phi_j) F_0|_F^2) / h_j`` (F_0 F_0^T = Sigma_0), and in
+free space the optimum is the Bures-Wasserstein geodesic for every K.
+
+Every t, not only the knots
+---------------------------
+* containment in the interval's convex cell and in the bounds: the enclosing set (hull vertices,
+  or the ellipse's support) at both knots;
+* obstacles: a separating line per interval and obstacle (direction angle and offset variables),
+  with the group on one side at both knots and the obstacle on the other;
+* separation: for every constrained pair, a separating line between the origin and the pair
+  vector's segment ``Phi(s) v``, so ``|Phi(s) v| >= s_min`` for all s; the pairs are chosen lazily:
+  the closest few per interval are constrained, the rest are certified after the solve
+  (:func:`groupplan.pairs.closest_pairs`) and swapped in, warm, on the same built program;
+* grouping and speed: convex in the robots, so the hull vertices at the knots decide them.
+
+Start moments, hull, target, horizon and the separation pairs are parameters of the built
+program: a new start, target or T, and the separation rounds, re-solve it without a rebuild
+(a rebuild happens only when the structure changes: the cell schedule, the hull's size).
+"""
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import as_whole
+from ..errors import InfeasibleProblemError, InputError, IterationLimitError, SolverError
+from ..mission import MAX_INTERVALS, Mission, Target
+from ..pairs import closest_pairs
+from . import precheck
+from .enclosure import EllipseEnclosure, HullEnclosure, hull_of
+from .nlp import NLP
+from .result import Plan, exact_energy
+from .schedule import grid_path, resample, schedule
+
+__all__ = ["GroupOCP", "Start", "plan"]
+
+#: Separation pair slots per interval to begin with; doubled (and rebuilt) when more are needed.
+PAIR_SLOTS = 32
+MAX_PAIR_SLOTS = 128
+#: Rounds of "solve, certify every pair, swap the closest into the slots".
+SEPARATION_ROUNDS = 8
+#: Estimated constraint rows above which a mission is refused before building (a documented limit).
+MAX_ROWS = 250_000
+
+
+@dataclass
+class Start:
+    """The numbers the program needs from a start configuration (O(N log N), done once)."""
+
+    q: np.ndarray
+    mu0: np.ndarray
+    Sigma0: np.ndarray
+    F0: np.ndarray
+    dev: np.ndarray
+    hull: np.ndarray
+    hull_exact: bool
+    rho: float
+    l_min: float
+    l_max: float
+
+    @property
+    def n(self):
+        return self.q.shape[0]
+
+    @classmethod
+    def of(cls, mission, q=None):
+        from scipy.spatial import cKDTree
+
+        from ..abstraction import containment_rho
+        from ..geodesic import spd_sqrt
+
+        ab = mission.abstraction
+        q = mission.q0 if q is None else q
+        mu0, Sigma0, dev = ab.moments(np.ascontiguousarray(q, dtype=float))
+        ab.check_nondegenerate(mu0, Sigma0, "start")
+        try:
+            F0 = np.linalg.cholesky(Sigma0)
+        except np.linalg.LinAlgError:  # collinear robots (variance abstraction): any square root will do
+            F0 = spd_sqrt(Sigma0)
+        hull, exact = hull_of(dev)
+        bound = mission.constraints.bound
+        rho = containment_rho(q, ab, "invariant" if bound == "hull" else bound)
+        dist, _ = cKDTree(dev).query(dev, k=2)
+        l_min = float(dist[:, 1].min())
+        diffs = hull[:, None, :] - hull[None, :, :]
+        l_max = float(np.sqrt((diffs**2).sum(axis=2)).max())
+        return cls(q=np.asarray(q, float), mu0=mu0, Sigma0=Sigma0, F0=F0, dev=np.array(dev), hull=hull,
+                   hull_exact=exact, rho=rho, l_min=l_min, l_max=l_max)
+
+
+def _unit(angle):
+    """The unit column ``[cos a, sin a]`` of a CasADi scalar."""
+    import casadi as ca
+
+    return ca.vertcat(ca.cos(angle), ca.sin(angle))
+
+
+class GroupOCP:
+    """The mission's optimal-control problem on G (CasADi + IPOPT), built once.
+
+    ``ocp.solve()`` plans; ``ocp.solve(start=q)`` / ``ocp.solve(target=gp.Target(...))`` /
+    ``ocp.solve(T=...)`` re-plans on the same built program (warm from the last solution), which
+    is several times faster than a first plan.
+
+    Parameters
+    ----------
+    mission : Mission
+    intervals : int, optional
+        Number K of intervals (default: the mission's ``solver.intervals``).
+    """
+
+    def __init__(self, mission, *, intervals=None):
+        if not isinstance(mission, Mission):
+            raise InputError(f"mission must be a groupplan.Mission (from groupplan.Mission or load_problem); got "
+                             f"{type(mission).__name__}")
+        mission.abstraction.check_planar()
+        self.mission = mission
+        self.K = as_whole(mission.solver.intervals if intervals is None else intervals, "intervals", low=1,
+                          high=MAX_INTERVALS)
+        self.knot_of = {}
+        for wp in mission.waypoints:
+            knot = wp.t / (mission.T) * self.K
+            if abs(knot - round(knot)) > 1e-9 * max(1.0, knot):
+                raise InputError(f"{wp.name}.t = {wp.t:g} is not a knot for intervals = {self.K}: it must be a "
+                                 f"multiple of T/intervals = {mission.T / self.K:.6g}", key=f"{wp.name}.t")
+            self.knot_of[wp.name] = int(round(knot))
+        self.obstacles = mission.workspace.obstacles
+        self.enclosure = None
+        self._compiled = None
+        self._key = None
+        self._last = None
+        self.builds = 0
+        self._check_size()
+
+    def __repr__(self):
+        return (f"GroupOCP({self.mission.name!r}, K={self.K}, built={self._compiled is not None}, "
+                f"builds={self.builds})")
+
+    # ------------------------------------------------------------------ sizes
+    def _check_size(self):
+        m, K = self.mission, self.K
+        H = 2 * len(hull_of(m.q0)[0]) if m.constraints.bound == "hull" else 1
+        cells = max(len(c.b) for c in m.workspace.free_cells)
+        obst = sum(H + (len(o.vertices) if hasattr(o, "vertices") else 1) for o in self.obstacles)
+        pairs = 2 * PAIR_SLOTS if m.constraints.separation is not None else 0
+        rows = K * (2 * H * cells + 2 * obst + pairs + 8)
+        if rows > MAX_ROWS:
+            raise InputError(f"solver.intervals: {K} intervals with {len(self.obstacles)} obstacles make ~{rows:,} "
+                             f"constraint rows; at most {MAX_ROWS:,} (a documented limit): use fewer intervals or "
+                             f"obstacles", key="solver.intervals")
+
+    # ------------------------------------------------------------------ public
+    def solve(self, *, start=None, target=None, T=None, warm_start=None, verbose=None, raise_on_failure=True):
+        """Plan (or re-plan) the mission.
+
+        Parameters
+        ----------
+        start : (N, 2) array_like, optional
+            New start positions (default: the mission's robots).
+        target : Target, optional
+            New target of the same kind (a state for a state, a region for a region).
+        T : float, optional
+            New horizon (fixed-horizon missions).
+        warm_start : {"geodesic", "previous"} or Plan, optional
+            Where IPOPT starts: the closed-form geodesic along the corridor, the last solution of
+            this program (the default when there is one), or a given Plan with the same K.
+        verbose : bool, optional
+            Print IPOPT's log (default: the mission's ``solver.verbose``).
+        raise_on_failure : bool
+            Raise :class:`InfeasibleProblemError` / :class:`IterationLimitError` /
+            :class:`SolverError` when there is no plan (default); otherwise return it with its status.
+
+        Returns
+        -------
+        Plan
+        """
+        mission = self._variant(start, target, T)
+        t_start = time.perf_counter()
+        st = Start.of(mission, mission.q0)
+        enclosure = self._enclosure(mission, st)
+        precheck.check_pairs(mission, st)
+        first = precheck.start_cell(mission, st, enclosure)
+        fits = precheck.check_states(mission, st, enclosure)
+        cell_of, mu_w = self._schedule(mission, st, first, fits)
+        slots = self._pair_slots(mission, st)
+        key = (tuple(cell_of.tolist()), enclosure.name, enclosure.slots, slots, mission.T is None,
+               self._state_kinds(mission))
+        rebuilt = key != self._key
+        if rebuilt:
+            self.enclosure = enclosure
+            self._build(mission, cell_of, slots, verbose)
+            self._key = key
+        prep_time = time.perf_counter() - t_start
+        result = self._solve_rounds(mission, st, cell_of, mu_w, warm_start, rebuilt)
+        result.build_time = prep_time  # preparation and (when rebuilt) the build
+        result.info.update(rebuilt=rebuilt, builds=self.builds, pair_slots=self.slots,
+                           hull_vertices=len(st.hull), hull_exact=st.hull_exact)
+        if raise_on_failure and not result.success:
+            raise self._failure(result)
+        if result.status == "inaccurate":
+            warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
+                          f"margins are in plan.margins", stacklevel=2)
+        return result
+
+    def _enclosure(self, mission, st):
+        """The enclosing set. A built program's hull slots are reused by a new start: a hull with
+        fewer vertices is padded with the mean (its rows never bind), one with more is replaced by
+        its longest edges' polygon (conservative), so a new start never forces a rebuild."""
+        if mission.constraints.bound != "hull":
+            return EllipseEnclosure(mission.constraints.bound, mission.abstraction)
+        if isinstance(self.enclosure, HullEnclosure):
+            slots = self.enclosure.slots
+            if len(st.hull) > slots:
+                st.hull, st.hull_exact = hull_of(st.dev, slots)
+            return HullEnclosure(slots)
+        return HullEnclosure(max(8, len(st.hull)))
+
+    def _variant(self, start, target, T):
+        m = self.mission
+        changes = {}
+        if start is not None:
+            changes["robots"] = start
+        if target is not None:
+            if not isinstance(target, Target):
+                raise InputError(f"target must be a groupplan.Target; got {type(target).__name__}")
+            changes["target"] = target
+        if T is not None:
+            changes["T"] = T
+        return m.replace(**changes) if changes else m
+
+    @staticmethod
+    def _state_kinds(mission):
+        def kind(s):
+            return (s.mu is not None, s.spread is not None, None if s.region is None else s.region.vertices.tobytes())
+
+        return tuple(kind(s) for s in (mission.target, *mission.waypoints))
+
+    # ------------------------------------------------------------------ schedule and warm start
+    def _legs(self, mission, fits):
+        legs = []
+        for wp in mission.waypoints:
+            point = wp.mu if wp.mu is not None else (wp.region.chebyshev()[0] if wp.region is not None else None)
+            if point is not None:
+                legs.append((self.knot_of[wp.name], point, fits.get(wp.name)))
+        tgt = mission.target
+        legs.append((self.K, tgt.mu if tgt.mu is not None else tgt.region.chebyshev()[0], fits.get("target")))
+        out, a = [], 0
+        for b, point, _ in legs:
+            if b > a:
+                out.append((a, b, point))
+                a = b
+        return out
+
+    def _schedule(self, mission, st, first, fits):
+        cell_of, mu_w = schedule(mission.workspace, mission.robot_radius, st.mu0, first, self._legs(mission, fits),
+                                 self.K)
+        ws = mission.workspace
+        if self.obstacles and not ws.cells:
+            # route the warm start's mean around the obstacles, with room for a shrunken group
+            room = mission.robot_radius + 0.5 * float(np.sqrt(mission.abstraction.lambda_min(st.Sigma0)))
+            for _ in range(4):
+                path = grid_path(ws, st.mu0, mu_w[-1], room)
+                if path is not None:
+                    mu_w = resample(path, self.K + 1)
+                    break
+                room *= 0.5
+        return cell_of, mu_w
+
+    def _pair_slots(self, mission, st):
+        if mission.constraints.separation is None or mission.abstraction.name == "variance":
+            return 0
+        n_pairs = st.n * (st.n - 1) // 2
+        return min(getattr(self, "slots", 0) or PAIR_SLOTS, n_pairs)
+
+    # ------------------------------------------------------------------ building
+    def _build(self, mission, cell_of, slots, verbose):
+        import casadi as ca
+
+        ab, K = mission.abstraction, self.K
+        self.nlp = nlp = NLP()
+        self.cell_of, self.slots = cell_of, slots
+        self.mu0 = nlp.param("mu0", 2)
+        self.F0 = nlp.param("F0", 2, 2)
+        self.enclosure.declare(nlp)
+        self.MU = ca.horzcat(self.mu0, nlp.var("mu", 2, K))
+        P = nlp.var("phi", ab.n_phi, K)
+        self.Phis = [ca.DM.eye(2)] + [ab.phi_matrix(P[:, k]) for k in range(K)]
+        if mission.T is None:
+            self.Tsym = nlp.var("T", 1, lb=mission.T_bounds[0], ub=mission.T_bounds[1])
+        else:
+            self.Tsym = nlp.param("T", 1)
+        self.h = self.Tsym / K
+        self.safety = 1e-7 * mission.workspace.extent
+        for family in (self._corridor, self._obstacles, self._degeneracy, self._step_maps, self._grouping,
+                       self._separation, self._speed, self._states):
+            family(mission)
+        objective = self._cost(mission)
+        loud = mission.solver.verbose if verbose is None else verbose
+        # IPOPT starts from the given point and multipliers with a small barrier parameter: the
+        # geodesic warm start is close to the optimum and a re-solve starts at the last one
+        options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,
+                   "constr_viol_tol": 0.1 * self.safety, "print_level": 5 if loud else 0, "sb": "yes",
+                   "warm_start_init_point": "yes", "mu_init": 1e-5, **mission.solver.ipopt}
+        self._compiled = nlp.compile(objective, options)
+        self.builds += 1
+
+    def abstraction_support(self, k, A_cols):
+        """Support of the spread's unit set at knot k along the columns of A: ``|F0^T Phi_k^T a|``
+        (covariance) or ``phi_k |F0|_F |a|`` (variance), a (m, 1) column."""
+        import casadi as ca
+
+        W = self.F0.T @ (self.Phis[k].T @ A_cols)
+        if self.mission.abstraction.name == "variance":
+            scale = ca.sqrt(ca.sumsqr(self.F0) + 1e-16) * self.Phis[k][0, 0]
+            return scale * ca.sqrt(ca.sum1(A_cols**2).T + 1e-16)
+        return ca.sqrt(ca.sum1(W**2).T + 1e-16)
+
+    def _margin(self, k):
+        return self.mission.robot_radius + (self.safety if k else -self.mission.workspace.tolerance)
+
+    def _corridor(self, mission):
+        """Containment in the interval's cell at both knots, every t by convexity (the cells are
+        clipped to the bounds, so that holds the bounds too)."""
+        cells = mission.workspace.free_cells
+        pairs = sorted({(k, int(self.cell_of[j])) for j in range(self.K) for k in (j, j + 1) if k})
+        for k, c in pairs:  # a knot between two intervals in one cell is constrained once
+            self.nlp.geq(self.enclosure.inside(self, k, cells[c].A, cells[c].b, self._margin(k)), "corridor",
+                         (cells[c].name, k))
+
+    def _obstacles(self, mission):
+        """A separating line per (obstacle, interval): the group on one side at both knots."""
+        import casadi as ca
+
+        if not self.obstacles:
+            return
+        self.theta = self.nlp.var("theta", len(self.obstacles), self.K)
+        self.beta = self.nlp.var("beta", len(self.obstacles), self.K)
+        for o, obs in enumerate(self.obstacles):
+            for j in range(self.K):
+                n, beta = _unit(self.theta[o, j]), self.beta[o, j]
+                for k in (j, j + 1):
+                    self.nlp.geq(beta - self.enclosure.reach(self, k, n) - self._margin(k), "obstacles",
+                                 (f"{obs.name} (group side)", k))
+                if hasattr(obs, "vertices"):
+                    far = ca.DM(obs.vertices) @ n - beta
+                else:
+                    far = ca.mtimes(ca.DM(obs.centre).T, n) - obs.radius - beta
+                self.nlp.geq(far, "obstacles", (f"{obs.name} (obstacle side)", j))
+
+    def _step_maps(self, mission):
+        """Symmetric positive definite step maps: the decoupled law realises the planned motion."""
+        ab = mission.abstraction
+        det_F0 = self.F0[0, 0] * self.F0[1, 1] - self.F0[0, 1] * self.F0[1, 0]
+        det_floor = 0.5 * self.floor**2 / (det_F0**2 + 1e-300)
+        for j in range(self.K):
+            eqs, geqs = ab.step_rows(self.Phis[j], self.Phis[j + 1], det_floor)
+            for e in eqs:
+                self.nlp.eq(e, "step map symmetry", ("step map", j))
+            for g in geqs:
+                self.nlp.geq(g, "step map", ("step map", j))
+
+    def _degeneracy(self, mission):
+        self.floor = self.nlp.param("floor", 1)
+        for k in range(1, self.K + 1):
+            for row in mission.abstraction.floor_rows(self.Phis[k], self.F0, self.floor):
+                self.nlp.geq(row, "degeneracy", ("lambda_min(Sigma)", k))
+
+    def _grouping(self, mission):
+        """Every pairwise distance <= D at the knots (convex: holds in between)."""
+        import casadi as ca
+
+        D = mission.constraints.grouping
+        if D is None:
+            return
+        D2 = (D * (1 - 1e-6)) ** 2
+        for k in range(1, self.K + 1):
+            if isinstance(self.enclosure, HullEnclosure):
+                ia, ib = np.triu_indices(self.enclosure.slots, 1)
+                diff = self.Phis[k] @ (self.enclosure.V[:, ia.tolist()] - self.enclosure.V[:, ib.tolist()])
+                self.nlp.geq(D2 - ca.sum1(diff**2).T, "grouping", ("max distance", k))
+            else:  # the ellipse's diameter: 2 sqrt(rho lambda_max(Sigma))
+                W = self.Phis[k] @ self.F0
+                S = W @ W.T
+                lam = 0.5 * (S[0, 0] + S[1, 1]) + ca.sqrt(0.25 * (S[0, 0] - S[1, 1]) ** 2 + S[0, 1] ** 2 + 1e-16)
+                self.nlp.geq(D2 - 4 * self.enclosure.rho * lam, "grouping", ("max distance", k))
+
+    def _separation(self, mission):
+        """Every pair at least s apart: the variance abstraction's scale decides it exactly at the
+        knots; for the covariance abstraction each knot's pair slots are held apart there, with a
+        per-knot target s_k >= s that the rounds raise where a pair dips between knots (the exact
+        minimum over every interval is certified after every solve)."""
+        if mission.constraints.separation is None:
+            return
+        if mission.abstraction.name == "variance":  # phi linear and positive: the knots decide
+            self.sep = self.nlp.param("sep", 1)
+            self.l_min = self.nlp.param("l_min", 1)
+            for k in range(1, self.K + 1):
+                self.nlp.geq(self.l_min * self.Phis[k][0, 0] - self.sep - self.safety, "separation",
+                             ("closest pair", k))
+            return
+        import casadi as ca
+
+        S = self.slots
+        self.pairs = self.nlp.param("pairs", 2, S * self.K)
+        self.sep_k = self.nlp.param("sep_k", self.K)
+        for k in range(1, self.K + 1):
+            V = self.pairs[:, (k - 1) * S:k * S]
+            target = (self.sep_k[k - 1] + self.safety) ** 2
+            self.nlp.geq(ca.sum1((self.Phis[k] @ V) ** 2).T - target, "separation", ("closest pairs", k))
+
+    def _speed(self, mission):
+        vmax = mission.constraints.max_speed
+        if vmax is None:
+            return
+        for j in range(self.K):
+            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6) * self.h), "speed", ("robot speed", j))
+
+    def _states(self, mission):
+        """Target and waypoints: equalities on mu and the spread, a region the set must lie in."""
+        ab = mission.abstraction
+        self.state_params = {}
+        for state, k in [(mission.target, self.K)] + [(w, self.knot_of[w.name]) for w in mission.waypoints]:
+            label = state.name
+            if state.mu is not None:
+                p = self.nlp.param(f"{label}.mu", 2)
+                self.nlp.eq(self.MU[:, k] - p, label, (f"{label} mean", k))
+                self.state_params[f"{label}.mu"] = lambda m, s=state.name: _state_of(m, s).mu
+            if state.spread is not None:
+                expr, value = ab.spread_rows(self.Phis[k], self.F0, state.spread)
+                p = self.nlp.param(f"{label}.spread", len(value))
+                self.nlp.eq(expr - p, label, (f"{label} spread", k))
+                self.state_params[f"{label}.spread"] = lambda m, s=state.name: _spread_values(_state_of(m, s).spread)
+            if state.region is not None:
+                reg = state.region
+                self.nlp.geq(self.enclosure.inside(self, k, reg.A, reg.b, self._margin(k)), f"{label} region",
+                             (reg.name, k))
+
+    def _cost(self, mission):
+        """Exact robot energy per robot (the optimiser is the same for any N), or the time."""
+        import casadi as ca
+
+        energy = 0
+        for j in range(self.K):
+            dmu = self.MU[:, j + 1] - self.MU[:, j]
+            dF = (self.Phis[j + 1] - self.Phis[j]) @ self.F0
+            energy += (ca.sumsqr(dmu) + ca.sumsqr(dF)) / self.h
+        self.energy_expr = energy
+        return self.Tsym + 1e-6 * energy if mission.cost == "time" else energy
+
+    # ------------------------------------------------------------------ solving
+    def _params(self, mission, st):
+        values = {"mu0": st.mu0, "F0": st.F0, "floor": mission.abstraction.floor_value(st.Sigma0,
+                                                                                          mission.constraints.min_eigenvalue)}
+        values.update(self.enclosure.values(st))
+        if mission.T is not None:
+            values["T"] = mission.T
+        if mission.constraints.separation is not None:
+            values["sep"] = mission.constraints.separation
+            if mission.abstraction.name == "variance":
+                values["l_min"] = st.l_min
+        for name, fn in self.state_params.items():
+            values[name] = fn(mission)
+        return values
+
+    def _warm(self, mission, st, mu_w, warm_start):
+        """Initial values of every variable block."""
+        ab, K = mission.abstraction, self.K
+        if isinstance(warm_start, Plan):
+            if warm_start.K != K:
+                raise InputError(f"warm_start has K = {warm_start.K} intervals; this program has {K}")
+            mu_k, Phi_k, T_w = warm_start.mu, warm_start.Phi, warm_start.T
+        else:
+            tgt = mission.target
+            Tm = ab.transport_map(ab.spread_of(st.Sigma0), tgt.spread) if tgt.spread is not None else np.eye(2)
+            s = np.linspace(0, 1, K + 1)[:, None, None]
+            Phi_k = (1 - s) * np.eye(2) + s * Tm
+            mu_k = mu_w
+            T_w = mission.T if mission.T is not None else 0.5 * sum(mission.T_bounds)
+        values = {"mu": mu_k[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_k[1:]]).T}
+        if mission.T is None:
+            values["T"] = T_w
+        values.update(self._warm_lines(mission, st, mu_k, Phi_k))
+        return values, mu_k, Phi_k
+
+    def _warm_lines(self, mission, st, mu_k, Phi_k):
+        """Separating lines of the obstacles, and the pairs' directions, from a guess of the motion."""
+        out = {}
+        if self.obstacles:
+            th = np.zeros((len(self.obstacles), self.K))
+            be = np.zeros_like(th)
+            for o, obs in enumerate(self.obstacles):
+                for j in range(self.K):
+                    mid = 0.5 * (mu_k[j] + mu_k[j + 1])
+                    d = obs.centre - mid
+                    th[o, j] = np.arctan2(d[1], d[0])
+                    n = np.array([np.cos(th[o, j]), np.sin(th[o, j])])
+                    reach = max(float(np.max(self.enclosure.numeric_points(mu_k[k], Phi_k[k], st) @ n))
+                                for k in (j, j + 1))
+                    be[o, j] = 0.5 * (reach + mission.robot_radius + float(obs.support(-n[None])[0]) * -1.0)
+            out.update(theta=th, beta=be)
+        return out
+
+    def _slot_values(self, st, Phi_k, sep, current=None):
+        """Pair slots of every knot 1..K for the motion Phi_k (knots (K + 1, 2, 2)).
+
+        Each knot's slots hold the pairs that come closest over its two intervals. With
+        ``current`` (the slots the motion was solved with) the binding ones stay (dropping them
+        makes the rounds cycle), violators come in, then the closest others. Returns the slots
+        (2, S K); each interval's exact smallest distance over every pair (K,), certified by
+        :func:`closest_pairs`; whether that pair was slotted at both of the interval's knots (K,)
+        bool (then it dips between them); and whether a knot has more binding or violating pairs
+        than slots.
+        """
+        S, K = self.slots, self.K
+        scale = 1e10 / max(st.l_max, 1e-300)
+        per_interval, minimum = [], np.full(K, np.inf)
+        for j in range(K):
+            pairs, minima, _, bound = closest_pairs(st.dev, Phi_k[j], Phi_k[j + 1], count=S, floor=1.5 * sep)
+            order = np.argsort(minima)
+            order = order[:max(4 * S, int(np.sum(minima <= 1.5 * sep)))]
+            v = st.dev[pairs[order, 0]] - st.dev[pairs[order, 1]]
+            flip = (v[:, 0] < 0) | ((v[:, 0] == 0) & (v[:, 1] < 0))  # a pair and its reverse are one
+            v[flip] *= -1
+            per_interval.append((np.round(v * scale).astype(np.int64), v, minima[order]))
+            minimum[j] = min(float(minima.min()) if minima.size else np.inf, bound)
+        slotted = [set() if current is None else set(map(tuple, np.round(
+            _canonical(current[:, (k - 1) * S:k * S].T) * scale).astype(np.int64).tolist())) for k in range(1, K + 1)]
+        inside = np.array([keys.size > 0 and (j == 0 or tuple(keys[0]) in slotted[j - 1]) and tuple(keys[0]) in slotted[j]
+                           for j, (keys, _, _) in enumerate(per_interval)])
+        vecs = np.zeros((2, S * K))
+        overflow = False
+        for k in range(1, K + 1):
+            parts = [per_interval[k - 1]] + ([per_interval[k]] if k < K else [])
+            keys = np.concatenate([p[0] for p in parts])
+            v = np.concatenate([p[1] for p in parts])
+            m = np.concatenate([p[2] for p in parts])
+            order = np.argsort(m, kind="stable")
+            _, first = np.unique(keys[order], axis=0, return_index=True)
+            sel = order[np.sort(first)]
+            was = np.array([tuple(x) in slotted[k - 1] for x in keys[sel].tolist()], dtype=bool)
+            rank = np.where(was & (m[sel] <= sep * (1 + 1e-2)), 0, np.where(m[sel] < sep, 1, np.where(was, 2, 3)))
+            pick = sel[np.lexsort((m[sel], rank))][:S]
+            overflow |= current is not None and int(np.sum(rank <= 1)) > S
+            chosen = v[pick]
+            if len(chosen) < S:  # fewer distinct pairs than slots: repeat one
+                chosen = np.vstack([chosen, np.repeat(chosen[:1], S - len(chosen), axis=0)])
+            vecs[:, (k - 1) * S:k * S] = chosen.T
+        return vecs, minimum, inside, overflow
+
+    def _solve_rounds(self, mission, st, cell_of, mu_w, warm_start, rebuilt):
+        """Solve; with separation, certify every pair over every interval, then swap the closest
+        pairs into the slots or raise an interval's target where a slotted pair dips between the
+        instants it is held at, and re-solve warm on the same program."""
+        ab = mission.abstraction
+        params = self._params(mission, st)
+        values, _, Phi_k = self._warm(mission, st, mu_w, warm_start if isinstance(warm_start, Plan) else None)
+        sep = mission.constraints.separation
+        lazy = sep is not None and self.slots > 0
+        if lazy:
+            params["pairs"] = self._slot_values(st, Phi_k, sep)[0]
+            params["sep_k"] = np.full(self.K, sep)
+        use_previous = warm_start == "previous" or (warm_start is None and not rebuilt and self._last is not None)
+        x0 = self._last.x.copy() if use_previous else self._compiled.initial(values)
+        lam = dict(lam_g0=self._last.lam_g, lam_x0=self._last.lam_x) if use_previous else {}
+        solve_time, rounds, iterations, certified = 0.0, 0, 0, None
+        while True:
+            sol = self._compiled.solve(x0, self._compiled.pack_params(params), **lam)
+            solve_time += sol.solve_time
+            iterations += sol.iterations
+            rounds += 1
+            times, mu_s, Phi_s = self._decode(mission, st, sol)
+            if not lazy or sol.status not in ("optimal", "inaccurate"):
+                break
+            vecs, minimum, inside, overflow = self._slot_values(st, Phi_s, sep, params["pairs"])
+            certified = float(minimum.min())
+            if certified >= sep * (1 - 1e-9) or rounds >= SEPARATION_ROUNDS:
+                break
+            short = minimum < sep * (1 - 1e-9)
+            # a slotted pair dips between the knots it is held at: ask both knots for more
+            dip = np.where(short & inside, 1.5 * (sep - minimum) + 1e-9 * sep, 0.0)
+            params["sep_k"] = params["sep_k"] + np.maximum(dip, np.r_[dip[1:], 0.0])
+            if overflow and self.slots < MAX_PAIR_SLOTS:
+                # more pairs bind in some interval than there are slots: a bigger program
+                # a squeezed formation can press about two pairs per robot against the separation
+                self.slots = min(max(2 * self.slots, 2 * st.n), MAX_PAIR_SLOTS, st.n * (st.n - 1) // 2)
+                solved = {"mu": mu_s[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_s[1:]]).T,
+                          **self._read(sol, ("theta", "beta", "T"))}
+                self._build(mission, cell_of, self.slots, None)
+                self._key = self._key[:3] + (self.slots,) + self._key[4:]
+                vecs = self._slot_values(st, Phi_s, sep)[0]
+                x0 = self._compiled.initial(solved)
+                lam = {}
+            else:
+                x0 = sol.x.copy()
+                lam = dict(lam_g0=sol.lam_g, lam_x0=sol.lam_x)
+            params["pairs"] = vecs
+        if sol.status in ("optimal", "inaccurate"):
+            self._last = sol
+        plan = self._plan(mission, st, sol, times, mu_s, Phi_s, solve_time, iterations)
+        plan.info.update(solves=rounds, separation_rounds=rounds if lazy else 0)
+        if lazy and certified is not None:
+            ok = certified >= sep * (1 - 1e-9)
+            plan.margins["separation (every pair, every t)"] = {
+                "min": certified - sep, "where": "certified exactly over every interval" if ok else
+                "a pair between knots or outside the constrained slots"}
+            if plan.success and not ok:
+                plan.status = "inaccurate"
+                warnings.warn(f"separation: after {rounds} rounds a pair still comes {sep - certified:.3g} closer than "
+                              f"{sep:g} between knots; more intervals may help", stacklevel=3)
+        return plan
+
+    def _with(self, x, **blocks):
+        """A copy of the flat vector x with some blocks overwritten."""
+        x = x.copy()
+        for name, value in blocks.items():
+            b = self.nlp.blocks[name]
+            x[b.start:b.stop] = b.flat(value)
+        return x
+
+    def _read(self, sol, names):
+        return {n: self.nlp.blocks[n].read(sol.x) for n in names if n in self.nlp.blocks}
+
+    def _decode(self, mission, st, sol):
+        ab, K = mission.abstraction, self.K
+        blocks = self.nlp.blocks
+        mu = np.vstack([st.mu0, blocks["mu"].read(sol.x).T])
+        Phi = np.concatenate([np.eye(2)[None], ab.phi_values(blocks["phi"].read(sol.x).T)])
+        T = float(blocks["T"].read(sol.x).ravel()[0]) if mission.T is None else mission.T
+        return np.linspace(0.0, T, K + 1), mu, Phi
+
+    def _plan(self, mission, st, sol, times, mu, Phi, solve_time, iterations):
+        margins = {}
+        for family, (vals, wheres) in self._compiled.families(sol.g).items():
+            i = int(np.argmin(vals))
+            label, k = wheres[i]
+            margins[family] = {"min": float(vals[i]), "where": f"{label} at t = {times[min(k, self.K)]:.4g}"}
+        return Plan(times=times, mu=mu, Phi=Phi, Sigma0=st.Sigma0, abstraction=mission.abstraction, n_robots=st.n,
+                    energy=exact_energy(times, mu, Phi, st.Sigma0, st.n), status=sol.status,
+                    ipopt_status=sol.ipopt_status, iterations=iterations, solve_time=solve_time, margins=margins,
+                    cells=self.cell_of.copy(), bound=self.enclosure.name, rho=st.rho, objective=sol.f * st.n,
+                    info={}, q0=st.q)
+
+    def _failure(self, plan):
+        worst = min(plan.margins.items(), key=lambda kv: kv[1]["min"]) if plan.margins else None
+        if plan.status == "iteration_limit":
+            where = (f"; at the last iterate the {worst[0]} constraint is off by {-worst[1]['min']:.4g} at "
+                     f"{worst[1]['where']}") if worst and worst[1]["min"] < 0 else ""
+            return IterationLimitError(
+                f"planning stopped at IPOPT's limit ({plan.ipopt_status}) after {plan.iterations} iterations, before "
+                f"converging{where}: raise solver.max_iter (now {self.mission.solver.max_iter})")
+        violated = sorted(((k, v) for k, v in plan.margins.items() if v["min"] < -1e-6), key=lambda kv: kv[1]["min"])
+        if plan.status == "infeasible" or violated:
+            # IPOPT's last iterate (a point of least infeasibility) names every family it could not meet
+            what = "; ".join(f"the {k} constraint by {-v['min']:.4g} at {v['where']}" for k, v in violated[:4]) or \
+                "no single constraint family stands out"
+            return InfeasibleProblemError(
+                f"planning failed ({plan.ipopt_status}): violated at IPOPT's last iterate: {what}; the mission is "
+                f"probably infeasible there (a narrower cell than the group can pass, an obstacle in the way, a "
+                f"speed limit or horizon too short for the distance)")
+        return SolverError(f"planning failed: IPOPT returned {plan.ipopt_status} (status {plan.status!r}) after "
+                           f"{plan.iterations} iterations; try more solver.intervals or solver.verbose = true")
+
+
+def _canonical(v):
+    """Pair vectors with the sign that makes them comparable (x > 0, or x = 0 and y >= 0)."""
+    v = np.array(v, dtype=float)
+    flip = (v[:, 0] < 0) | ((v[:, 0] == 0) & (v[:, 1] < 0))
+    v[flip] *= -1
+    return v
+
+
+def _state_of(mission, name):
+    if name == "target":
+        return mission.target
+    return next(w for w in mission.waypoints if w.name == name)
+
+
+def _spread_values(spread):
+    S = np.asarray(spread, dtype=float)
+    if S.ndim == 2:
+        return np.array([S[0, 0], S[0, 1], S[1, 1]])
+    return np.array([float(S)])
+
+
+def plan(mission, *, intervals=None, warm_start=None, verbose=None, raise_on_failure=True):
+    """Solve the mission's optimal-control problem on G (a :class:`GroupOCP`, built and solved once).
+
+    Parameters
+    ----------
+    mission : Mission
+        From :class:`groupplan.Mission` or :func:`groupplan.load_problem`.
+    intervals : int, optional, keyword-only
+        Number K of intervals (default: the mission's ``solver.intervals``).
+    warm_start : {"geodesic"} or Plan, optional, keyword-only
+        Start IPOPT from the closed-form geodesic along the corridor (default), or from a Plan.
+    verbose : bool, optional, keyword-only
+        Print IPOPT's log (default: the mission's ``solver.verbose``).
+    raise_on_failure : bool, keyword-only
+        Raise :class:`InfeasibleProblemError` / :class:`IterationLimitError` / :class:`SolverError`
+        when there is no plan (default); otherwise return the Plan with its status.
+
+    Returns
+    -------
+    Plan
+    """
+    if not isinstance(mission, Mission):
+        raise InputError(f"mission must be a groupplan.Mission (from groupplan.Mission or load_problem); got "
+                         f"{type(mission).__name__}")
+    if warm_start not in (None, "geodesic") and not isinstance(warm_start, Plan):
+        raise InputError(f"warm_start must be 'geodesic' or a Plan; got {warm_start!r}")
+    return GroupOCP(mission, intervals=intervals).solve(warm_start=warm_start, verbose=verbose,
+                                                        raise_on_failure=raise_on_failure)

@@ -1,0 +1,205 @@
+"""Infeasibility that can be decided, and named, before IPOPT runs.
+
+Every refusal here is a proof, not a guess: it uses only conditions that every plan of the
+planner's form must meet (docs/design.md sec. 6):
+
+* at t = 0 the start set (hull or ellipse) lies in one cell of the corridor;
+* the robots' closest pair at t = 0 already meets the separation, the farthest the grouping;
+* a target or waypoint with a full group state fixes the formation up to a rotation: the robots'
+  final map is ``Phi = Sigma_T^{1/2} R Sigma_0^{-1/2}`` with R a rotation (a product of symmetric
+  positive definite step maps has a positive determinant), or ``phi I`` for the variance
+  abstraction. If no orientation puts that formation inside some free cell and clear of every
+  obstacle (each by a separating line, as the planner requires), the target is refused. The
+  orientations are searched on a grid, and a violation counts only when it exceeds what the grid
+  spacing could hide (the vertices move at most L * spacing / 2 between grid points).
+"""
+
+import numpy as np
+
+from ..errors import InfeasibleProblemError
+
+__all__ = ["start_cell", "check_pairs", "check_states", "fitting_cells", "ANGLES"]
+
+#: Orientations searched for a target formation.
+ANGLES = 180
+
+
+def _edge_distance(points, poly):
+    """Smallest distance from points (m, 2) to the edges of a polygon given by vertices (n, 2)."""
+    from ..geometry import segment_point_distance
+
+    best = np.inf
+    for k in range(len(poly)):
+        a, b = poly[k], poly[(k + 1) % len(poly)]
+        d = segment_point_distance(np.broadcast_to(a, points.shape), np.broadcast_to(b, points.shape), points)
+        best = min(best, float(d.min()))
+    return best
+
+
+def _normals(poly):
+    e = np.roll(poly, -1, axis=0) - poly
+    n = np.column_stack([e[:, 1], -e[:, 0]])
+    length = np.linalg.norm(n, axis=1)
+    return n[length > 0] / length[length > 0, None]
+
+
+def convex_gap(verts, obstacle):
+    """Euclidean distance between the convex polygon (or segment) ``verts`` and an obstacle;
+    <= 0 when they meet."""
+    from ..geometry import Disc
+
+    if isinstance(obstacle, Disc):
+        c = obstacle.centre[None]
+        if len(verts) >= 3:
+            n = _normals(verts)
+            if np.all(n @ c.T <= np.max(n @ verts.T, axis=1)[:, None] + 0.0):
+                return -obstacle.radius  # centre inside the formation's hull
+        return _edge_distance(c, verts) - obstacle.radius
+    other = obstacle.vertices
+    axes = np.vstack([_normals(verts), obstacle.A])
+    gap = np.max(np.min(axes @ other.T, axis=1) - np.max(axes @ verts.T, axis=1))
+    gap2 = np.max(np.min(axes @ verts.T, axis=1) - np.max(axes @ other.T, axis=1))
+    if max(gap, gap2) <= 0:  # no separating axis: they meet (exact for convex polygons)
+        return float(max(gap, gap2))
+    return min(_edge_distance(verts, other), _edge_distance(other, verts))
+
+
+def cell_excess(verts, cell, margin):
+    """How far the points reach beyond the cell shrunk by margin (<= 0: inside)."""
+    return float(np.max(verts @ cell.A.T - (cell.b - margin)))
+
+
+def _candidates(abstraction, start, enclosure, state):
+    """Formations the robots may have at a state: [(points, lipschitz)], and the grid step."""
+    mu, S = state.mu, state.spread
+    if enclosure.name != "hull":  # the ellipse (circle) itself: points on its outline
+        Sigma = S if np.ndim(S) == 2 else (S / np.trace(start.Sigma0)) * start.Sigma0
+        th = np.linspace(0, 2 * np.pi, 721)[:-1]
+        circle = np.column_stack([np.cos(th), np.sin(th)])
+        if np.ndim(S) == 0:
+            circle = circle * np.sqrt(start.rho * S)
+            return [(mu + circle, 0.0)], 0.0
+        L = np.linalg.cholesky(Sigma)
+        return [(mu + np.sqrt(start.rho) * circle @ L.T, 0.0)], 0.0
+    M = abstraction.transport_map(abstraction.spread_of(start.Sigma0), S)
+    if np.ndim(S) == 0:
+        return [(mu + start.hull @ M.T, 0.0)], 0.0
+    from ..geodesic import spd_sqrt
+
+    root_t = spd_sqrt(S)
+    inv0 = np.linalg.inv(spd_sqrt(start.Sigma0))
+    W = start.hull @ inv0.T  # Sigma0^{-1/2} v
+    lip = float(np.linalg.norm(root_t, 2) * np.max(np.linalg.norm(W, axis=1)))
+    out = []
+    for th in np.linspace(0, 2 * np.pi, ANGLES, endpoint=False):
+        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        out.append((mu + W @ (root_t @ R).T, lip))
+    return out, 2 * np.pi / ANGLES
+
+
+def fitting_cells(mission, start, enclosure, state, what):
+    """Cells in which the formation at ``state`` can lie clear of every obstacle; raises
+    :class:`InfeasibleProblemError` naming ``what`` when there is none."""
+    ws, r = mission.workspace, mission.robot_radius
+    tol = ws.tolerance
+    cands, step = _candidates(mission.abstraction, start, enclosure, state)
+    cells = ws.free_cells
+    best_cell = {i: np.inf for i in range(len(cells))}
+    best_obs = {o.name: np.inf for o in ws.obstacles}
+    ok_cells = set()
+    for pts, lip in cands:
+        slack = 0.5 * lip * step + tol
+        bound_ex = cell_excess(pts, ws.bounds, r) if ws.cells else -np.inf
+        obs_ex = {o.name: r - convex_gap(pts, o) for o in ws.obstacles}
+        for name, v in obs_ex.items():
+            best_obs[name] = min(best_obs[name], v)
+        obstacles_ok = all(v <= slack for v in obs_ex.values()) and bound_ex <= slack
+        for i, cell in enumerate(cells):
+            ex = max(cell_excess(pts, cell, r), bound_ex)
+            best_cell[i] = min(best_cell[i], ex)
+            if ex <= slack and obstacles_ok:
+                ok_cells.add(i)
+    if ok_cells:
+        return sorted(ok_cells)
+    shape = ("formation (the robots' hull under every orientation the target moments allow)"
+             if enclosure.name == "hull" else f"enclosing {mission.abstraction.enclosing_set_name()} "
+             f"(bound {enclosure.name!r}, rho = {start.rho:.4g})")
+    i = min(best_cell, key=best_cell.get)
+    if best_cell[i] > 0:
+        raise InfeasibleProblemError(
+            f"{what}: the {shape} fits in no free cell: at best it leaves {cells[i].name} by {best_cell[i]:.4g}; "
+            f"give a smaller spread or move the mean")
+    name = min(best_obs, key=lambda k: -best_obs[k])
+    raise InfeasibleProblemError(
+        f"{what}: the {shape} cannot be clear of {name}: at its best orientation it comes "
+        f"{best_obs[name]:.4g} too close (robot radius {r:g} included); move the mean or reduce the spread")
+
+
+def start_cell(mission, start, enclosure):
+    """The first cell (in chain order) that holds the start set; raises naming what to do."""
+    ws, r = mission.workspace, mission.robot_radius
+    cells = ws.free_cells
+    pts = enclosure.numeric_points(start.mu0, np.eye(2), start)
+    excess = [cell_excess(pts, c, r) for c in cells]
+    for i, ex in enumerate(excess):
+        if ex <= ws.tolerance:
+            return i
+    i = int(np.argmin(excess))
+    ab = mission.abstraction
+    if enclosure.name == "hull":
+        what, advice = "the robots' convex hull", "the robots straddle two cells: start them inside one cell"
+    else:
+        what = f"the initial enclosing {ab.enclosing_set_name()} (bound {enclosure.name!r}, rho = {start.rho:.4g})"
+        advice = "use the exact bound (constraints.bound = 'hull') or enlarge that cell"
+    raise InfeasibleProblemError(f"containment at t = 0: {what} leaves {cells[i].name} by {excess[i]:.4g}; {advice}")
+
+
+def check_pairs(mission, start):
+    """Separation and grouping at t = 0, the inscribed radius of every cell, and (variance
+    abstraction) whether the formation scaled down to the separation still fits every cell."""
+    c, ws, r = mission.constraints, mission.workspace, mission.robot_radius
+    tol = ws.tolerance
+    for cell in ws.free_cells:
+        _, r_in = cell.chebyshev()
+        if r_in <= r:
+            raise InfeasibleProblemError(f"containment: {cell.name} has inscribed radius {r_in:.4g}, not more than "
+                                         f"the robot radius {r:g}")
+    if c.grouping is not None and start.l_max > c.grouping + tol:
+        raise InfeasibleProblemError(f"grouping at t = 0: the farthest robots are {start.l_max:.4g} apart, more than "
+                                     f"constraints.grouping = {c.grouping:g}")
+    if c.separation is None:
+        return
+    s = c.separation
+    if start.l_min < s - tol:
+        raise InfeasibleProblemError(f"separation at t = 0: the closest robots are {start.l_min:.4g} apart, less "
+                                     f"than constraints.separation = {s:g}")
+    if mission.abstraction.name == "variance" and np.isfinite(start.l_min):
+        # eq. (34) keeps the shape: distances scale with phi, so phi >= s / l_min everywhere
+        phi = s / start.l_min
+        pts = start.hull * phi
+        for cell in ws.free_cells:
+            if not _translate_fits(pts, cell, r):
+                raise InfeasibleProblemError(
+                    f"separation vs containment: {cell.name} cannot hold the formation at the smallest scale the "
+                    f"separation allows (closest pair {start.l_min:.4g} apart must stay >= {s:g}, so every distance "
+                    f"scales by at least {phi:.4g}): under eq. (34) the formation only scales; the covariance "
+                    f"abstraction can reshape the group instead")
+
+
+def _translate_fits(pts, cell, margin):
+    """Is there a translation t with every point + t inside the cell shrunk by margin? (an LP)"""
+    from scipy.optimize import linprog
+
+    # A (p + t) <= b - margin for all p: A t <= b - margin - max_p A p
+    rhs = cell.b - margin - np.max(pts @ cell.A.T, axis=0)
+    res = linprog(c=[0, 0], A_ub=cell.A, b_ub=rhs, bounds=[(None, None)] * 2, method="highs")
+    return res.status == 0
+
+
+def check_states(mission, start, enclosure):
+    """The target's and every waypoint's fitting cells (index lists), refusing impossible ones."""
+    out = {}
+    for state in (mission.target, *mission.waypoints):
+        if state.has_state:
+            out[state.name] = fitting_cells(mission, start, enclosure, state, state.name)
+    return out

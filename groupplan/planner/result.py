@@ -1,0 +1,280 @@
+"""A planned group trajectory: :class:`Plan`, evaluable at any t, for the group and every robot.
+
+Between knots the plan is linear in (mu, Phi): every robot moves on a straight segment at
+constant speed, ``q_i(t) = mu(t) + Phi(t) d_i(0)``, and ``Sigma(t) = Phi(t) Sigma_0 Phi(t)^T``.
+"""
+
+import math
+
+import numpy as np
+
+from .._validate import as_positions
+from ..abstraction import as_abstraction
+from ..errors import InputError, SavedResultError
+
+__all__ = ["Plan", "exact_energy", "PLAN_FORMAT"]
+
+#: Format of a plan saved with :meth:`Plan.to_dict` (plan.json).
+PLAN_FORMAT = "groupplan.plan/2"
+SUCCESS = ("optimal", "inaccurate")
+
+
+def exact_energy(times, mu, Phi, Sigma0, n_robots):
+    """Exact robot energy of the piecewise-linear affine motion (robots at constant velocity)."""
+    h = np.diff(times)
+    dmu = np.diff(mu, axis=0)
+    dP = np.diff(Phi, axis=0)
+    spread = np.einsum("kij,jl,kil->k", dP, Sigma0, dP)
+    return float(n_robots * np.sum((np.sum(dmu**2, axis=1) + spread) / h))
+
+
+class Plan:
+    """A planned group trajectory.
+
+    ``plan(t) -> g_d(t)`` and ``plan.rate(t) -> g_dot_d(t)`` (the exact derivative of the
+    piecewise-linear affine map), so a Plan is a reference for :class:`groupplan.Track`. After T
+    the plan holds its final state. :meth:`sample` evaluates many times at once;
+    :meth:`robot_positions` / :meth:`robot_velocities` give every robot's planned motion.
+
+    Attributes
+    ----------
+    times : (K + 1,) ndarray
+    mu : (K + 1, 2) ndarray
+    Phi : (K + 1, 2, 2) ndarray
+        Affine map of the robots' deviations at the knots (``Phi_0 = I``).
+    Sigma0 : (2, 2) ndarray
+    abstraction : Abstraction
+    n_robots : int
+    energy : float
+        Exact total robot energy of the planned motion, ``integral sum_i |u_i|^2 dt``.
+    status : str
+        ``optimal``, ``inaccurate``, ``infeasible``, ``iteration_limit`` or ``failed``.
+    margins : dict
+        Smallest slack of every constraint family (length units; > 0 satisfied; equalities as
+        minus their largest residual), with where and when.
+    cells : (K,) int ndarray
+        Corridor cell of each interval.
+    bound : str
+        The enclosing set the constraints were written on (``"hull"``, ``"invariant"``, ...).
+    build_time, solve_time : float
+        Seconds to build the program (0 when it was reused) and for IPOPT.
+    info : dict
+        Solves, separation rounds, IPOPT iterations, whether the program was rebuilt, ...
+    """
+
+    def __init__(self, *, times, mu, Phi, Sigma0, abstraction, n_robots, energy, status, ipopt_status="",
+                 iterations=0, build_time=0.0, solve_time=0.0, margins=None, cells=None, bound="hull", rho=None,
+                 objective=math.nan, info=None, q0=None):
+        self.times = np.asarray(times, dtype=float)
+        self.mu = np.asarray(mu, dtype=float)
+        self.Phi = np.asarray(Phi, dtype=float)
+        self.Sigma0 = np.asarray(Sigma0, dtype=float)
+        self.abstraction = as_abstraction(abstraction, 2)
+        self.n_robots = int(n_robots)
+        self.energy = float(energy)
+        self.status = status
+        self.ipopt_status = ipopt_status
+        self.iterations = int(iterations)
+        self.build_time = float(build_time)
+        self.solve_time = float(solve_time)
+        self.margins = margins or {}
+        self.cells = np.zeros(len(self.times) - 1, int) if cells is None else np.asarray(cells, dtype=int)
+        self.bound = bound
+        self.rho = rho
+        self.objective = float(objective)
+        self.info = info or {}
+        self._q0 = None if q0 is None else np.asarray(q0, dtype=float)
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def T(self):
+        return float(self.times[-1])
+
+    @property
+    def K(self):
+        return len(self.times) - 1
+
+    @property
+    def dim(self):
+        return self.abstraction.dim
+
+    @property
+    def success(self):
+        return self.status in SUCCESS
+
+    @property
+    def knot_spacing(self):
+        """Smallest time between knots."""
+        return float(np.min(np.diff(self.times)))
+
+    def __repr__(self):
+        return (f"Plan({self.status}, {self.abstraction.name}, N={self.n_robots}, K={self.K}, T={self.T:g}, "
+                f"energy={self.energy:.6g}, bound={self.bound!r}, solve={self.solve_time:.3g} s)")
+
+    # ------------------------------------------------------------------ evaluation
+    def _locate(self, t):
+        """Interval index j, fraction s and length h for times t (array)."""
+        t = np.clip(np.asarray(t, dtype=float), 0.0, self.T)
+        # a t within rounding of a knot belongs to the interval that starts there
+        tol = 1e-9 * self.knot_spacing
+        j = np.clip(np.searchsorted(self.times, t + tol, side="right") - 1, 0, self.K - 1)
+        h = self.times[j + 1] - self.times[j]
+        return j, (t - self.times[j]) / h, h
+
+    def affine_many(self, times):
+        """``(mu (M, 2), Phi (M, 2, 2))`` at many times: robots at ``mu + Phi d_i(0)``."""
+        j, s, _ = self._locate(times)
+        s = np.atleast_1d(s)
+        j = np.atleast_1d(j)
+        mu = (1 - s)[:, None] * self.mu[j] + s[:, None] * self.mu[j + 1]
+        Phi = (1 - s)[:, None, None] * self.Phi[j] + s[:, None, None] * self.Phi[j + 1]
+        return mu, Phi
+
+    def affine(self, t):
+        """``(mu(t), Phi(t))``: robots at ``mu(t) + Phi(t) d_i(0)``."""
+        mu, Phi = self.affine_many([float(t)])
+        return mu[0], Phi[0]
+
+    def sample(self, times):
+        """Group states at many times, (M, n): vectorised, ``plan.sample(t)[k] == plan(t[k])``."""
+        mu, Phi = self.affine_many(times)
+        return self.abstraction.pack_many(mu, Phi @ self.Sigma0 @ np.swapaxes(Phi, 1, 2))
+
+    def sample_rates(self, times):
+        """Group velocities at many times, (M, n) (zero outside [0, T))."""
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        j, s, h = self._locate(t)
+        Phi = (1 - s)[:, None, None] * self.Phi[j] + s[:, None, None] * self.Phi[j + 1]
+        dmu = (self.mu[j + 1] - self.mu[j]) / h[:, None]
+        dP = (self.Phi[j + 1] - self.Phi[j]) / h[:, None, None]
+        S0 = self.Sigma0
+        dS = dP @ S0 @ np.swapaxes(Phi, 1, 2) + Phi @ S0 @ np.swapaxes(dP, 1, 2)
+        out = self.abstraction.pack_many(dmu, dS)
+        out[(t >= self.T) | (t < 0)] = 0.0
+        return out
+
+    def __call__(self, t):
+        return self.sample([float(t)])[0]
+
+    def rate(self, t):
+        return self.sample_rates([float(t)])[0]
+
+    def knots(self):
+        """Group vectors at the knots, (K + 1, n)."""
+        return self.sample(self.times)
+
+    # ------------------------------------------------------------------ the robots
+    def _deviations(self, q0):
+        if q0 is None:
+            if self._q0 is None:
+                raise InputError("this plan does not hold its robots' start positions (it was loaded from a file): "
+                                 "pass q0, the mission's robots")
+            q0 = self._q0
+        q0 = as_positions(q0, "q0", dims=(self.dim,))
+        mu0, Sigma0, dev = self.abstraction.moments(q0)
+        scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
+        if not (np.allclose(mu0, self.mu[0], atol=1e-9 * scale) and np.allclose(Sigma0, self.Sigma0, atol=1e-9 * scale)):
+            raise InputError(f"q0 has mean {np.round(mu0, 6).tolist()} and another covariance than the plan's start "
+                             f"(mean {np.round(self.mu[0], 6).tolist()}): give start positions with the plan's moments")
+        return dev
+
+    def robot_positions(self, times, q0=None):
+        """Every robot's planned position, (M, N, 2), at the given times.
+
+        ``q0``: start positions with the plan's start moments (default: the mission's robots).
+        """
+        dev = self._deviations(q0)
+        mu, Phi = self.affine_many(times)
+        return mu[:, None, :] + np.einsum("nj,mij->mni", dev, Phi)
+
+    def robot_velocities(self, times, q0=None):
+        """Every robot's planned velocity, (M, N, 2) (constant within an interval; zero after T)."""
+        dev = self._deviations(q0)
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        j, _, h = self._locate(t)
+        dmu = (self.mu[j + 1] - self.mu[j]) / h[:, None]
+        dP = (self.Phi[j + 1] - self.Phi[j]) / h[:, None, None]
+        v = dmu[:, None, :] + np.einsum("nj,mij->mni", dev, dP)
+        v[(t >= self.T) | (t < 0)] = 0.0
+        return v
+
+    def knot_positions(self, q0=None):
+        """Every robot at every knot, (K + 1, N, 2): the segments' end points."""
+        return self.robot_positions(self.times, q0)
+
+    # ------------------------------------------------------------------ saving
+    def to_dict(self):
+        """JSON-ready description (plan.json); :meth:`from_dict` rebuilds it."""
+        return {"format": PLAN_FORMAT, "status": self.status, "ipopt_status": self.ipopt_status,
+                "abstraction": self.abstraction.name, "n_robots": self.n_robots, "T": self.T, "energy": self.energy,
+                "objective": self.objective if math.isfinite(self.objective) else None,
+                "iterations": self.iterations, "build_time": self.build_time, "solve_time": self.solve_time,
+                "bound": self.bound, "rho": self.rho, "times": self.times.tolist(), "mu": self.mu.tolist(),
+                "Phi": self.Phi.tolist(), "Sigma0": self.Sigma0.tolist(), "cells": self.cells.tolist(),
+                "margins": self.margins, "g_knots": self.knots().tolist(), "info": _jsonable(self.info)}
+
+    @classmethod
+    def from_dict(cls, data, *, source="plan", q0=None):
+        """Rebuild a Plan saved with :meth:`to_dict`, checking every field.
+
+        Raises
+        ------
+        SavedResultError
+            Naming the field: a wrong format, shapes, non-finite numbers, knots out of order, a
+            first map other than the identity, a non-positive-definite Sigma0, an energy that
+            does not match the motion.
+        """
+        from .. import results
+
+        results.check_plan_document(data, source)
+
+        def bad(field, what):
+            raise SavedResultError(f"{source}: {field}: {what}")
+
+        times = np.asarray(data["times"], float)
+        K = times.size - 1
+        mu = np.asarray(data["mu"], float)
+        Phi = np.asarray(data["Phi"], float)
+        Sigma0 = np.asarray(data["Sigma0"], float)
+        if K < 1 or not np.all(np.diff(times) > 0) or times[0] != 0.0:
+            bad("times", "must start at 0 and increase, with at least 2 knots")
+        if mu.shape != (K + 1, 2):
+            bad("mu", f"must have shape ({K + 1}, 2) to match times; got {mu.shape}")
+        if Phi.shape != (K + 1, 2, 2):
+            bad("Phi", f"must have shape ({K + 1}, 2, 2) to match times; got {Phi.shape}")
+        if not np.allclose(Phi[0], np.eye(2), atol=1e-12):
+            bad("Phi", "the first map must be the identity (the plan starts at the robots' own configuration)")
+        if np.any(np.linalg.det(Phi) <= 0):
+            bad("Phi", f"every map must have a positive determinant; knot {int(np.argmin(np.linalg.det(Phi)))} "
+                       f"does not")
+        if Sigma0.shape != (2, 2) or not np.allclose(Sigma0, Sigma0.T) or np.linalg.eigvalsh(Sigma0)[0] < 0:
+            bad("Sigma0", "must be a symmetric positive semidefinite 2 x 2 matrix")
+        cells = np.asarray(data.get("cells", np.zeros(K)), int)
+        if cells.shape != (K,):
+            bad("cells", f"must have {K} entries; got {cells.shape}")
+        if abs(float(data["T"]) - times[-1]) > 1e-9 * times[-1]:
+            bad("T", f"{data['T']} does not match the last knot time {times[-1]}")
+        energy = exact_energy(times, mu, Phi, Sigma0, int(data["n_robots"]))
+        if not math.isclose(energy, float(data["energy"]), rel_tol=1e-6, abs_tol=1e-9):
+            bad("energy", f"{data['energy']} does not match the planned motion's exact energy {energy:.9g}")
+        return cls(times=times, mu=mu, Phi=Phi, Sigma0=Sigma0, abstraction=data["abstraction"],
+                   n_robots=int(data["n_robots"]), energy=float(data["energy"]), status=data["status"],
+                   ipopt_status=data.get("ipopt_status", ""), iterations=int(data.get("iterations", 0)),
+                   build_time=float(data.get("build_time", 0.0)), solve_time=float(data.get("solve_time", 0.0)),
+                   margins=data.get("margins", {}), cells=cells, bound=data.get("bound", "hull"), rho=data.get("rho"),
+                   objective=float(data["objective"]) if data.get("objective") is not None else math.nan,
+                   info=data.get("info", {}), q0=q0)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

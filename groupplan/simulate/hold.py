@@ -1,0 +1,124 @@
+"""What the robots do between broadcasts: the hold strategies.
+
+At every control instant each robot receives the group node's broadcast ``(g_b, g_dot_cmd)``
+(computed at t_b <= t when the broadcast is delayed). A hold turns it into the robots' motion
+until the next broadcast:
+
+* :class:`VelocityHold`: every robot computes its velocity once, from its own position and the
+  broadcast extrapolated to now, ``g_b + (t - t_b) g_dot_cmd``, and holds it: it moves on a
+  straight line at constant speed. A planned motion is exactly this between knots, so with the
+  knots on control instants the plan is realised exactly (no integration error at all).
+* :class:`GroupHold`: every robot keeps applying the law to its own position with the broadcast
+  extrapolated along the broadcast velocity (a first-order hold on G), integrated by RK4 or Euler.
+  Exact for the paper's piecewise-constant fields on G.
+"""
+
+import numpy as np
+
+from .._kernels import affine_rows
+from .._validate import check_choice
+from ..errors import SimulationError
+
+__all__ = ["VelocityHold", "GroupHold", "hold_of", "HOLDS"]
+
+
+def _power(P, r, mean, scatter, count):
+    """``sum_i |q_i P + r|^2`` over robots with the given mean, scatter ``sum e_i e_i^T`` and count."""
+    v = mean @ P + r
+    return float(np.trace(P.T @ scatter @ P) + count * (v @ v))
+
+
+def _state_at(abstraction, g_b, cmd_b, lag, t):
+    """The broadcast extrapolated by ``lag``, as (mu, S); refuses a state outside G."""
+    mu, S = abstraction.unpack(g_b + lag * cmd_b)
+    ok, _ = abstraction.spread_valid(S)
+    if not ok:
+        raise SimulationError(f"t = {t:.6g}: the broadcast group state{' extrapolated' if lag else ''} is outside G "
+                              f"(its spread is not positive definite); reduce faults.broadcast_noise or the control "
+                              f"period")
+    return mu, S
+
+
+class VelocityHold:
+    """Every robot holds the velocity it computed at the broadcast (straight lines; exact for plans)."""
+
+    name = "velocity"
+
+    def __init__(self, abstraction, integrator=None, method="auto"):
+        self.abstraction, self.method = abstraction, method
+
+    def prepare(self, t, t_b, g_b, cmd_b, q_moving):
+        mu, S = _state_at(self.abstraction, g_b, cmd_b, t - t_b, t)
+        mu_dot, A = self.abstraction.gain(mu, S, cmd_b, method=self.method)
+        return _HeldVelocity(affine_rows(q_moving, A, mu_dot - mu @ A))
+
+
+class _HeldVelocity:
+    def __init__(self, u):
+        self.u = u
+        self.speed = np.sqrt(np.einsum("ij,ij->i", u, u))
+        self.power = float(self.speed @ self.speed)
+
+    def velocities(self, q_moving, tau):
+        return self.u
+
+    def advance(self, q_moving, tau, h, out=None):
+        """Positions after h, and the energy spent."""
+        if out is None:
+            out = np.empty_like(q_moving)
+        np.multiply(self.u, h, out=out)
+        out += q_moving
+        return out, h * self.power
+
+
+class GroupHold:
+    """Every robot applies the law with the broadcast extrapolated along the broadcast velocity."""
+
+    name = "group"
+
+    def __init__(self, abstraction, integrator, method="auto"):
+        self.abstraction, self.integrator, self.method = abstraction, integrator, method
+
+    def prepare(self, t, t_b, g_b, cmd_b, q_moving):
+        ab, method = self.abstraction, self.method
+
+        def gain_at(tau):
+            mu, S = _state_at(ab, g_b, cmd_b, tau - t_b, tau)
+            mu_dot, A = ab.gain(mu, S, cmd_b, method=method)
+            return A, mu_dot - mu @ A
+
+        return _Integrated(gain_at, self.integrator, ab)
+
+
+class _Integrated:
+    def __init__(self, gain_at, integrator, abstraction):
+        self.gain_at, self.integrator, self.abstraction = gain_at, integrator, abstraction
+        self.speed = None
+
+    def velocities(self, q_moving, tau):
+        A, c = self.gain_at(tau)
+        return affine_rows(q_moving, A, c)
+
+    def advance(self, q_moving, tau, h, out=None):
+        M, b, stages = self.integrator.step_map(self.gain_at, tau, h)
+        n = q_moving.shape[0]
+        if n:
+            mean, Sigma, _ = self.abstraction.moments(q_moving)
+            scatter = n * Sigma
+            energy = h * sum(w * _power(P, r, mean, scatter, n) for w, P, r in stages)
+        else:
+            energy = 0.0
+        _, A0, c0 = stages[0]
+        v = affine_rows(q_moving, A0, c0)
+        self.speed = np.sqrt(np.einsum("ij,ij->i", v, v))
+        return affine_rows(q_moving, M, b, out), energy
+
+
+HOLDS = {"velocity": VelocityHold, "group": GroupHold}
+
+
+def hold_of(spec, abstraction, integrator, method):
+    """A hold object from a name ("velocity", "group")."""
+    if isinstance(spec, (VelocityHold, GroupHold)):
+        return spec
+    return HOLDS[check_choice(spec, tuple(HOLDS), "hold")](abstraction, integrator, method)

@@ -1,0 +1,120 @@
+"""Monitors of a closed-loop run: checked at every integration step, over the robots present.
+
+Each monitor keeps its worst value, when it happened, and how many robots (or pairs) broke its
+bound, so that a run can say which promise broke, for how many, by how much and when
+(:func:`groupplan.tracking.promises`).
+"""
+
+import numpy as np
+
+__all__ = ["Monitor", "Containment", "Clearance", "Separation"]
+
+
+class Monitor:
+    """Base: ``monitor(t, q, ids)`` records one value; ``worst``, ``t_worst``, ``count`` summarise."""
+
+    name = "monitor"
+    #: A value below this breaks the monitor's promise.
+    limit = 0.0
+
+    def __init__(self):
+        self.worst, self.t_worst, self.where = np.inf, np.nan, ""
+        self.values = []
+
+    def _note(self, t, value, where=""):
+        self.values.append(value)
+        if value < self.worst:
+            self.worst, self.t_worst, self.where = float(value), float(t), where
+
+    def summary(self):
+        return {"worst": self.worst, "t": self.t_worst, "count": int(self.count), "where": self.where,
+                "limit": self.limit}
+
+
+class Containment(Monitor):
+    """Relative margin ``1 - sqrt(max_i m_i / rho)`` of the worst robot inside the enclosing set
+    (ellipse or circle of scale rho about the robots' own moments); robots ever outside it.
+
+    The promise is broken below ``-tolerance`` (rounding of the moments)."""
+
+    name = "containment"
+
+    def __init__(self, abstraction, rho, n_robots, tolerance=1e-9):
+        super().__init__()
+        self.abstraction, self.rho = abstraction, float(rho)
+        self.limit = -tolerance
+        self.outside = np.zeros(n_robots, bool)
+
+    @property
+    def count(self):
+        return int(self.outside.sum())
+
+    def measure(self, t, q, ids, mu, Sigma):
+        m = self.abstraction.normalised_spread(q, mu, Sigma)
+        worst = int(np.argmax(m))
+        value = 1.0 - np.sqrt(m[worst] / self.rho)
+        bad = m > self.rho * (1 - 2 * self.limit)
+        if bad.any():
+            self.outside[ids[bad] if ids is not None else bad] = True
+        self._note(t, value, f"robot {int(ids[worst]) if ids is not None else worst}")
+        return value
+
+
+class Clearance(Monitor):
+    """Every robot's clearance from the free space's boundary (exact distances); robots ever
+    outside. The promise is broken below ``-tolerance`` (1e-9 of the workspace's size)."""
+
+    name = "free space"
+
+    def __init__(self, workspace, robot_radius, n_robots):
+        super().__init__()
+        self.workspace, self.radius = workspace, float(robot_radius)
+        self.limit = -workspace.tolerance
+        self.outside = np.zeros(n_robots, bool)
+
+    @property
+    def count(self):
+        return int(self.outside.sum())
+
+    def __call__(self, t, q, ids):
+        c = self.workspace.clearance(q, self.radius)
+        worst = int(np.argmin(c))
+        bad = c < self.limit
+        if bad.any():
+            self.outside[ids[bad] if ids is not None else bad] = True
+        self._note(t, float(c[worst]), f"robot {int(ids[worst]) if ids is not None else worst} at "
+                                       f"{np.round(q[worst], 4).tolist()}")
+        return float(c[worst])
+
+
+class Separation(Monitor):
+    """The closest pair of robots (a k-d tree each step); pairs ever closer than the separation.
+    Reported as distance minus separation (> 0 kept)."""
+
+    name = "separation"
+
+    def __init__(self, separation, tolerance):
+        super().__init__()
+        self.separation = float(separation)
+        self.limit = -tolerance
+        self.pairs = set()
+
+    @property
+    def count(self):
+        return len(self.pairs)
+
+    def __call__(self, t, q, ids):
+        from scipy.spatial import cKDTree
+
+        tree = cKDTree(q)
+        dist, idx = tree.query(q, k=2)
+        i = int(np.argmin(dist[:, 1]))
+        value = float(dist[i, 1]) - self.separation
+        if value < self.limit:
+            for a, b in tree.query_pairs(self.separation + self.limit, output_type="ndarray").tolist()[:10_000]:
+                ga, gb = (int(ids[a]), int(ids[b])) if ids is not None else (a, b)
+                self.pairs.add((min(ga, gb), max(ga, gb)))
+        j = int(idx[i, 1])
+        ga, gb = (int(ids[i]), int(ids[j])) if ids is not None else (i, j)
+        self._note(t, value, f"robots {min(ga, gb)} and {max(ga, gb)}, {dist[i, 1]:.6g} apart")
+        return value

@@ -1,0 +1,125 @@
+"""Tracking a plan: exact by default, and every promise checked on the run, faults or not.
+
+Each broken promise must be reported with what broke, for how many robots, the worst value and
+when; the monitors' figures are checked against an independent recomputation from the recorded
+robot positions."""
+
+import pathlib
+
+import numpy as np
+import pytest
+from scipy.spatial.distance import pdist
+
+import groupplan as gp
+
+PROBLEMS = pathlib.Path(__file__).resolve().parent.parent / "problems"
+
+
+def squeeze_mission(T=5.0, K=40):
+    """16 robots (a 4 x 4 grid, spacing 0.5) squeezed close to the separation 0.15 at the end: the
+    final vertical spread 0.03 puts the rows 0.5 sqrt(0.03 / 0.3125) = 0.155 apart."""
+    xs = np.arange(4) * 0.5
+    q = np.array([[x, y] for x in xs for y in xs])
+    return gp.Mission(q, gp.Target(mu=[6.0, 0.75], Sigma=[[0.12, 0.0], [0.0, 0.03]]), T,
+                      gp.Workspace(bounds=[[-2, 10], [-3, 4]]), constraints=gp.Constraints(separation=0.15),
+                      solver=gp.SolverOptions(intervals=K))
+
+
+@pytest.fixture(scope="module")
+def squeeze():
+    mission = squeeze_mission()
+    return mission, gp.plan(mission)
+
+
+def test_default_control_period_divides_the_knot_spacing(squeeze):
+    """Knots 0.125 s apart: the default period is the largest <= 0.01 s that divides it,
+    0.125 / 13; the robots' held velocities then change only at knots and the run realises the
+    plan exactly: energy ratio 1 to 1e-9, the closest pair is the plan's certified minimum."""
+    mission, plan = squeeze
+    run = gp.track(mission, plan)
+    assert run.simulation.control_period == pytest.approx(0.125 / 13, rel=1e-12)
+    assert run.exact and run.passed
+    assert abs(run.energy_ratio - 1) <= 1e-9
+    certified = plan.margins["separation (every pair, every t)"]["min"] + 0.15
+    assert run.closest_pair >= certified - 1e-9
+
+
+def test_a_forced_period_is_checked_not_trusted(squeeze):
+    """A forced period of 0.01 s does not divide the knot spacing: the run is not exact, and what
+    it promises is measured rather than assumed. The separation monitor (every integration step)
+    is never more optimistic than an independent recomputation at the recorded control instants,
+    and a broken promise is reported with count, worst and time."""
+    mission, plan = squeeze
+    run = gp.track(mission, plan, control_period=0.01)
+    assert not run.exact
+    recorded = min(pdist(q).min() for q in run.simulation.positions) - 0.15
+    sep = next(p for p in run.promises if p.name == "separation")
+    assert sep.worst <= recorded + 1e-12
+    assert sep.kept == (sep.worst >= -mission.workspace.tolerance)
+    if not sep.kept:
+        assert sep.count >= 1 and np.isfinite(sep.t) and "pairs closer than 0.15" in sep.line()
+    # a period 1.5 knot spacings long (the held velocities overshoot whole intervals) breaks it
+    coarse = gp.track(mission, plan, control_period=0.1875, dt=0.1875 / 8)
+    broken = {p.name for p in coarse.broken}
+    assert not coarse.passed and broken & {"separation", "target"}
+    assert all(np.isfinite(p.worst) for p in coarse.broken)
+
+
+@pytest.fixture(scope="module")
+def tunnel():
+    mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    return mission, gp.plan(mission)
+
+
+def test_a_wall_across_the_tunnel_breaks_the_free_space_promise(tunnel):
+    """The same plan tracked in a workspace with a wall across the tunnel: the run reports the
+    robots that entered the wall, the worst penetration and when, and fails."""
+    mission, plan = tunnel
+    data = mission.to_dict()
+    data["workspace"]["polygons"] = [[[12.3, -2.5], [12.6, -2.5], [12.6, 2.5], [12.3, 2.5]]]
+    walled = gp.problem_from_dict(data)
+    run = gp.track(walled, plan)
+    free = next(p for p in run.promises if p.name == "free space")
+    assert not run.passed and not free.kept
+    inside = [i for i in range(mission.n_robots)
+              if (walled.workspace.polygons[0].distance(run.simulation.positions[:, i]) < 0).any()]
+    assert free.count >= len(inside) >= 1  # every step is checked, the recorded instants are a subset
+    assert free.worst < 0 and 1.0 < free.t < 2.0
+    assert f"{free.count} robots ever outside the free space" in free.line()
+
+
+def test_faults_that_break_promises_are_failures(tunnel):
+    """30 % stuck robots: the others cannot keep the formation affine, so the containment
+    invariant breaks, and the run says how many robots left the set, by how much and when."""
+    mission, plan = tunnel
+    run = gp.track(mission, plan, faults=gp.Faults(stuck=(0, 3, 6)))
+    assert not run.passed
+    names = {p.name for p in run.broken}
+    assert names & {"containment", "target", "free space"}
+    for p in run.broken:
+        assert np.isfinite(p.worst) and p.worst < p.limit
+
+
+def test_a_safe_faulty_run_passes(tunnel):
+    """Broadcast noise 0.001 with a one-period delay: every robot still applies one affine law, the
+    formation stays affine (containment kept to rounding), clear of the walls, on target."""
+    mission, plan = tunnel
+    run = gp.track(mission, plan, faults=gp.Faults(broadcast_noise=0.001, delay=1, seed=3))
+    assert run.passed, [p.line() for p in run.broken]
+    assert not run.exact and abs(run.energy_ratio - 1) > 1e-9  # the faults act
+
+
+def test_lost_robots_are_a_broken_promise(tunnel):
+    mission, plan = tunnel
+    run = gp.track(mission, plan, faults=gp.Faults(dropouts=((1.0, (2, 5)),)))
+    robots = next(p for p in run.promises if p.name == "robots")
+    assert not robots.kept and robots.count == 2 and "[2, 5]" in robots.detail
+
+
+def test_track_refuses_what_it_cannot_track(tunnel):
+    mission, plan = tunnel
+    failed = gp.plan(mission.replace(solver=mission.solver.replace(max_iter=2)), raise_on_failure=False)
+    with pytest.raises(gp.InputError, match="status 'iteration_limit'"):
+        gp.track(mission, failed)
+    with pytest.raises(gp.InputError, match="plan must be a groupplan.Plan"):
+        gp.track(mission, None)

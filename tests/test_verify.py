@@ -1,0 +1,144 @@
+"""Verification in-process: every check of the plan against the mission can fail because of the
+plan (each is broken here by tampering a plan and kept self-consistent otherwise), and the
+full-state reference is at least as strong as the group plan's own constraints."""
+
+import copy
+import pathlib
+
+import numpy as np
+import pytest
+
+import groupplan as gp
+from groupplan.planner import exact_energy
+
+PROBLEMS = pathlib.Path(__file__).resolve().parent.parent / "problems"
+
+
+@pytest.fixture(scope="module")
+def gather():
+    mission = gp.load_problem(PROBLEMS / "gather_spread.toml")
+    return mission, gp.plan(mission, intervals=20)
+
+
+def tampered(plan, *, mu=None, Phi=None, times=None):
+    """A copy of the plan with some knots changed and its energy recomputed (self-consistent)."""
+    out = copy.copy(plan)
+    out.mu = plan.mu.copy() if mu is None else mu
+    out.Phi = plan.Phi.copy() if Phi is None else Phi
+    out.times = plan.times.copy() if times is None else times
+    out.energy = exact_energy(out.times, out.mu, out.Phi, out.Sigma0, out.n_robots)
+    return out
+
+
+def test_an_untouched_plan_passes_every_plan_check(gather):
+    mission, plan = gather
+    report = gp.verify(mission, plan, full_state=False)
+    for name in ("plan_target", "plan_free_space", "plan_separation", "plan_energy"):
+        assert report[name].passed, report[name].detail
+
+
+def test_a_moved_target_fails_plan_target(gather):
+    """The final mean moved by (3, 3), the plan otherwise consistent: only the check that compares
+    the planned robots' moments at T with the mission's target can see it."""
+    mission, plan = gather
+    mu = plan.mu.copy()
+    mu[-1] += [3.0, 3.0]
+    report = gp.verify(mission, tampered(plan, mu=mu), full_state=False)
+    assert not report["plan_target"].passed
+    assert "target at t = 6" in report["plan_target"].detail and report["plan_target"].value > 0.1
+
+
+def test_a_wrong_waypoint_fails_plan_target(gather):
+    mission, plan = gather
+    Phi = plan.Phi.copy()
+    Phi[10] = Phi[10] * 1.01  # the waypoint's knot (t = 3 of 6 with K = 20)
+    report = gp.verify(mission, tampered(plan, Phi=Phi), full_state=False)
+    assert not report["plan_target"].passed and "waypoints[0] at t = 3" in report["plan_target"].detail
+
+
+def test_a_segment_through_the_wall_fails_plan_free_space(gather):
+    """Knot 7's mean moved 2 m up (the group still consistent): robots' segments leave the corridor
+    (the gate's wall). The exact per-robot segment check names the robot and the interval."""
+    mission, plan = gather
+    mu = plan.mu.copy()
+    mu[7] += [0.0, 2.0]
+    report = gp.verify(mission, tampered(plan, mu=mu), full_state=False)
+    check = report["plan_free_space"]
+    assert not check.passed and "leave the free space" in check.detail and "interval" in check.detail
+
+
+def test_a_squeezed_knot_fails_plan_separation(gather):
+    """Knot 12 squeezed to a fifth in both directions: pairs come closer than the separation, at a
+    time inside the intervals around that knot."""
+    mission, plan = gather
+    Phi = plan.Phi.copy()
+    Phi[12] = 0.2 * Phi[12]
+    check = gp.verify(mission, tampered(plan, Phi=Phi), full_state=False)["plan_separation"]
+    assert not check.passed and check.value < mission.constraints.separation
+    t = float(check.detail.split("at t = ")[1].split(")")[0])
+    assert plan.times[11] < t < plan.times[13]
+
+
+def test_a_faster_plan_fails_plan_speed():
+    """The same motion in half the time doubles every robot's speed past the limit."""
+    from conftest import PAPER_Q0
+
+    mission = gp.Mission(PAPER_Q0, gp.Target(mu=[15.0, 2.0], Sigma=[[0.6, 0.3], [0.3, 0.4]]), 2.0,
+                         gp.Workspace(bounds=[[-100, 100], [-100, 100]]), constraints=gp.Constraints(max_speed=8.0),
+                         solver=gp.SolverOptions(intervals=8))
+    plan = gp.plan(mission)
+    assert gp.verify(mission, plan, full_state=False)["plan_speed"].passed
+    fast = tampered(plan, times=plan.times * 0.5)
+    check = gp.verify(mission, fast, full_state=False)["plan_speed"]
+    assert not check.passed and check.value > 8.0
+
+
+def test_a_wrong_energy_fails_plan_energy(gather):
+    mission, plan = gather
+    cheap = copy.copy(plan)
+    cheap.energy = plan.energy * 0.9
+    check = gp.verify(mission, cheap, full_state=False)["plan_energy"]
+    assert not check.passed and check.value == pytest.approx(1 / 0.9 - 1, rel=1e-6)
+
+
+def test_the_table_shows_measured_values():
+    """A failed row reads as a failure: the measured value, not only the requirement."""
+    check = gp.verify.__globals__["Check"]("plan_separation", 0.14991, 0.15, False, "closest pair 0.14991")
+    report = gp.VerificationReport([check])
+    assert "1.4991e-01" in report.table() and "FAIL" in report.table()
+
+
+def l_corridor(n=10, separation=None):
+    """An L-shaped corridor: a leg along x, then a leg up; the robots start in the first leg."""
+    q = np.array([[0.8 + 0.6 * i, 1.0 + 0.8 * j] for i in range(n // 2) for j in range(2)])
+    data = {"abstraction": "covariance", "robots": {"positions": q.tolist()}, "horizon": {"T": 3.0},
+            "target": {"mu": [9.0, 8.0], "Sigma": [[0.4, 0.0], [0.0, 0.4]]},
+            "workspace": {"bounds": [[0.0, 11.0], [0.0, 10.0]],
+                          "corridor": [[[0.0, 0.0], [11.0, 0.0], [11.0, 3.0], [0.0, 3.0]],
+                                       [[7.0, 0.0], [11.0, 0.0], [11.0, 10.0], [7.0, 10.0]]]},
+            "solver": {"intervals": 12}}
+    if separation:
+        data["constraints"] = {"separation": separation}
+    return gp.problem_from_dict(data)
+
+
+@pytest.mark.slow
+def test_full_state_reference_is_per_robot_and_exact_between_knots():
+    """On an L-corridor, each robot's own cell schedule lets the full-state optimum cut the corner
+    robot by robot: it spends less than the group plan (price > 1), its robots stay in the free
+    space on every segment (exact check), and its separation holds over whole intervals (exact
+    minimum of every pair's quadratic), not only at the knots."""
+    mission = l_corridor(separation=0.3)
+    plan = gp.plan(mission)
+    best = gp.full_state_optimum(mission, plan.K, constrained=True, warm_start=plan.knot_positions())
+    assert best["success"]
+    assert best["energy"] < plan.energy
+    assert best["separation"] >= 0.3 * (1 - 1e-6)
+    knots = best["q"]
+    for j in range(plan.K):
+        gap, obst = mission.workspace.segments_clearance(knots[j], knots[j + 1], mission.robot_radius)
+        assert gap.max() == 0
+    report = gp.verify(mission, plan)
+    check = report["full_state_constrained"]
+    assert check.passed and check.value > 1.0
+    assert "a lower bound of the true price" in check.detail
