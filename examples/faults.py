@@ -2,7 +2,7 @@
 
 Four runs of 200 robots (covariance abstraction, K_mu = 2 I, k_sigma = 2, control period 0.01 s,
 RK4 with dt = 0.01 s), each printed with its error, worst containment margin (invariant bound,
-DESIGN.md sec. 5) and energy:
+docs/design.md sec. 5) and energy:
 
 * stuck:    20 % of the robots ignore every command; stabilisation to a reachable target;
 * noise+delay: broadcast noise std 0.02 and a 3-period delay while tracking a moving reference;

@@ -6,7 +6,7 @@ it in 1 s to (15, 0), with the paper's two constant vector fields on the 3-D gro
 
 The paper does not give the tunnel's geometry. Here it is the strip 12 <= x <= 13 between walls
 at y = +-2.2: the paper's circle of radius sqrt(N sigma) = 2 passes it with 0.2 to spare; the
-circle of radius sqrt(rho* sigma) (rho* = 2.10, DESIGN.md sec. 5), which holds every robot just as
+circle of radius sqrt(rho* sigma) (rho* = 2.10, docs/design.md sec. 5), which holds every robot just as
 surely, has radius 0.92 and would pass a tunnel less than half as wide.
 
     python examples/paper_tunnel.py --out out

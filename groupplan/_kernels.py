@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["affine_rows"]
+__all__ = ["affine_rows", "row_mean"]
 
 
 def _pair_block(A):
@@ -39,3 +39,12 @@ def affine_rows(q, M, c, out=None):
     else:
         out += c
     return out
+
+
+def row_mean(x):
+    """Mean of the rows of an (N, d) array; for d = 2 through a complex view (one contiguous pass)."""
+    n, d = x.shape
+    if d == 2 and x.flags.c_contiguous and x.dtype == np.float64:
+        m = x.view(np.complex128).reshape(n).sum() / n
+        return np.array([m.real, m.imag])
+    return x.mean(axis=0)

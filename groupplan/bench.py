@@ -1,16 +1,22 @@
-"""Benchmarks, run as scripts: ``python -m groupplan.bench law`` (or ``groupplan bench law``).
+"""Benchmarks, run as scripts: ``groupplan bench law | plan | missions | geodesic`` (or
+``python -m groupplan.bench ...``).
 
 Every figure is a median over repeats, and every ratio is between two timings taken in the same
-run, side by side, so that a shared or noisy machine affects both alike.
+run, side by side, so that a shared or noisy machine affects both alike. ``--quick`` runs each
+benchmark on a small size once (the tests use it to keep the scripts alive).
 """
 
 import argparse
+import pathlib
 import sys
 import time
+import warnings
 
 import numpy as np
 
-__all__ = ["median_time", "bench_law", "main"]
+__all__ = ["median_time", "bench_law", "bench_plan", "bench_missions", "bench_geodesic", "main"]
+
+PROBLEMS = pathlib.Path(__file__).resolve().parent.parent / "problems"
 
 
 def median_time(fn, *, repeats=7, min_time=0.05):
@@ -39,10 +45,7 @@ def _cloud(n, d, seed=0):
 
 
 def bench_law(sizes_qp=(100, 1_000, 10_000), size_large=1_000_000, *, repeats=7, qp_repeats=3, out=sys.stdout):
-    """Closed-form law vs the OSQP cross-check, and the law at large N against a numpy copy.
-
-    Returns a list of row dicts (also printed as a table).
-    """
+    """Closed-form law vs the OSQP cross-check, and the law at large N against a numpy copy."""
     from .abstraction import group_state
     from .control import apply_law, decoupled_velocity, law_gain, qp_velocity
 
@@ -55,7 +58,6 @@ def bench_law(sizes_qp=(100, 1_000, 10_000), size_large=1_000_000, *, repeats=7,
         t_qp = median_time(lambda: qp_velocity(q, g_dot), repeats=qp_repeats, min_time=0.0)
         rows.append({"N": n, "closed_form_s": t_cf, "qp_s": t_qp, "ratio": t_qp / t_cf})
         print(f"{n:>9} {t_cf:>16.3e} {t_qp:>13.3e} {t_qp / t_cf:>10.0f}", file=out)
-
     q = _cloud(size_large, 2)
     buf = np.empty_like(q)
     g = group_state(q).vector
@@ -71,94 +73,115 @@ def bench_law(sizes_qp=(100, 1_000, 10_000), size_large=1_000_000, *, repeats=7,
     print(f"  decoupled_velocity(q, g_dot) (node + law)   {t_full:.3e} s   {t_full / t_copy:.2f}x copy", file=out)
     rows.append({"N": size_large, "copy_s": t_copy, "step_s": t_step, "node_s": t_node, "full_s": t_full,
                  "step_over_copy": t_step / t_copy})
-    qp_row = rows[len(sizes_qp) - 1]
-    print(f"\ntargets: closed form >= 1000x faster than OSQP at N = {qp_row['N']}: {qp_row['ratio']:.0f}x "
-          f"({'met' if qp_row['ratio'] >= 1000 else 'NOT met'}); law step within 4x of the copy at "
-          f"N = {size_large}: {t_step / t_copy:.2f}x ({'met' if t_step / t_copy <= 4 else 'NOT met'})", file=out)
     return rows
 
 
-def bench_plan(sizes=(10, 1_000_000), *, repeats=5, out=sys.stdout):
-    """Planning time on the same corridor (``problems/swarm_100k.toml``'s geometry) for N robots
-    drawn from the same disc: build and solve medians, side by side in one run.
+def _timed_plans(mission, repeats, perturb=0.01):
+    """First plans (a new GroupOCP each: build + solve) and re-solves of one built program from
+    perturbed starts: medians, and the last plan."""
+    from .planner import GroupOCP
 
-    Only the moments and rho* of the initial configuration depend on N; the optimal-control
-    problem on G is the same size for every N.
-    """
-    import copy
-
-    from .planner import plan as plan_mission
-    from .problem import problem_from_dict
-
-    base = _swarm_mission()
-    rows = []
-    print(f"{'N':>9} {'prepare+build [s]':>18} {'solve [s]':>10} {'total [s]':>10} {'iterations':>11} {'energy/N':>10}", file=out)
-    for n in sizes:
-        data = copy.deepcopy(base)
-        data["robots"] = {"count": n, "seed": 2026, "disc": {"center": [0.0, 0.0], "radius": 3.0}}
-        problem = problem_from_dict(data, source=f"<bench N={n}>")
-        builds, solves, totals = [], [], []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            result = plan_mission(problem)
-            totals.append(time.perf_counter() - t0)
-            builds.append(result.build_time)
-            solves.append(result.solve_time)
-        row = {"N": n, "build_s": float(np.median(builds)), "solve_s": float(np.median(solves)),
-               "total_s": float(np.median(totals)), "iterations": result.iterations, "energy_per_robot": result.energy / n}
-        rows.append(row)
-        print(f"{n:>9} {row['build_s']:>18.3f} {row['solve_s']:>10.3f} {row['total_s']:>10.3f} {row['iterations']:>11} "
-              f"{row['energy_per_robot']:>10.3f}", file=out)
-    print(f"\nratio of total planning time, N = {sizes[-1]} over N = {sizes[0]}: "
-          f"{rows[-1]['total_s'] / rows[0]['total_s']:.2f} (medians of {repeats})", file=out)
-    return rows
-
-
-def bench_missions(out=sys.stdout):
-    """Plan and track every shipped mission; one row each (the figures of the planner issue)."""
-    import pathlib
-
-    from .planner import plan as plan_mission
-    from .problem import load_problem
-    from .tracking import track
-
-    folder = pathlib.Path(__file__).resolve().parent.parent / "problems"
-    print(f"{'mission':<16} {'N':>7} {'abstr.':>6} {'status':>8} {'energy':>12} {'build [s]':>9} {'solve [s]':>9} "
-          f"{'realised/plan':>13} {'min clearance':>13} {'outside':>7} {'track [s]':>9}", file=out)
-    rows = []
-    for path in sorted(folder.glob("*.toml")):
-        problem = load_problem(path)
-        result = plan_mission(problem)
+    firsts, builds, solves, resolves, iters = [], [], [], [], []
+    rng = np.random.default_rng(7)
+    for _ in range(repeats):
         t0 = time.perf_counter()
-        run = track(problem, result)
-        t_track = time.perf_counter() - t0
-        rows.append({"mission": problem.name, "energy": result.energy, "ratio": run.energy_ratio,
-                     "clearance": run.min_clearance, "outside": run.robots_outside})
-        print(f"{problem.name:<16} {problem.n_robots:>7} {problem.abstraction[:5]:>6} {result.status:>8} "
-              f"{result.energy:>12.6g} {result.build_time:>9.2f} {result.solve_time:>9.2f} {run.energy_ratio:>13.8f} "
-              f"{run.min_clearance:>13.4g} {run.robots_outside:>7} {t_track:>9.1f}", file=out)
+        ocp = GroupOCP(mission)
+        plan = ocp.solve()
+        firsts.append(time.perf_counter() - t0)
+        builds.append(plan.build_time)
+        solves.append(plan.solve_time)
+        iters.append(plan.iterations)
+    spread = float(np.sqrt(np.trace(np.cov(mission.q0.T))))
+    for _ in range(repeats):
+        q = mission.q0 + rng.normal(scale=perturb * spread / np.sqrt(mission.n_robots) + 1e-3, size=mission.q0.shape)
+        t0 = time.perf_counter()
+        again = ocp.solve(start=q)
+        resolves.append(time.perf_counter() - t0)
+        assert not again.info["rebuilt"]
+    return {"first_s": float(np.median(firsts)), "build_s": float(np.median(builds)),
+            "solve_s": float(np.median(solves)), "resolve_s": float(np.median(resolves)),
+            "iterations": int(np.median(iters)), "plan": plan}
+
+
+def bench_missions(names=None, *, repeats=3, track=True, out=sys.stdout):
+    """Every shipped mission: first plan (build + solve) and re-solve from a perturbed start,
+    medians side by side, then the tracked run's realised/planned energy and safety."""
+    from .problem import load_problem
+    from .tracking import track as track_plan
+
+    paths = sorted(PROBLEMS.glob("*.toml")) if names is None else [PROBLEMS / f"{n}.toml" for n in names]
+    print(f"{'mission':<16} {'N':>7} {'abstr.':>6} {'energy':>11} {'first [s]':>9} {'(build':>7} {'solve)':>7} "
+          f"{'re-solve [s]':>12} {'ratio':>6} {'realised/plan':>13} {'closest':>8} {'clearance':>9} {'passed':>6}",
+          file=out)
+    rows = []
+    for path in paths:
+        mission = load_problem(path)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = _timed_plans(mission, repeats)
+        plan = r.pop("plan")
+        row = {"mission": mission.name, "N": mission.n_robots, "energy": plan.energy, **r,
+               "resolve_over_first": r["resolve_s"] / r["first_s"]}
+        if track:
+            run = track_plan(mission, plan)
+            row.update(ratio=run.energy_ratio, closest=run.closest_pair, clearance=run.min_clearance, passed=run.passed)
+        rows.append(row)
+        print(f"{mission.name:<16} {mission.n_robots:>7} {mission.abstraction.name[:5]:>6} {plan.energy:>11.6g} "
+              f"{r['first_s']:>9.3f} {r['build_s']:>7.3f} {r['solve_s']:>7.3f} {r['resolve_s']:>12.3f} "
+              f"{row['resolve_over_first']:>6.2f} {row.get('ratio', np.nan):>13.9f} {row.get('closest', np.nan):>8.4g} "
+              f"{row.get('clearance', np.nan):>9.4g} {str(row.get('passed', '-')):>6}", file=out)
+    print(f"\nmedians of {repeats}; first = a new program built and solved; re-solve = the built program from a "
+          f"start perturbed by ~1 % of the spread, warm", file=out)
     return rows
 
 
-def bench_geodesic(out=sys.stdout):
+def bench_plan(sizes=(10, 20, 1000), *, repeats=3, out=sys.stdout):
+    """Planning time against N on one mission with separation (an L-shaped corridor): the program
+    is the same size for every N (hull and pair slots are capped), only the O(N log N) start
+    preparation and the certificate of the pairs grow."""
+    from .mission import Constraints, Mission, SolverOptions, Target
+    from .geometry import Workspace
+
+    ws = Workspace(bounds=[[-1, 9], [-1, 15]], corridor=[[[-1, -1], [9, -1], [9, 4], [-1, 4]],
+                                                         [[3, -1], [7, -1], [7, 15], [3, 15]]])
+    print(f"{'N':>7} {'first [s]':>10} {'build [s]':>10} {'solve [s]':>10} {'re-solve [s]':>13} {'iterations':>10} "
+          f"{'energy/N':>10}", file=out)
+    rows = []
+    for n in sizes:
+        side = int(np.ceil(np.sqrt(n)))
+        xs = np.linspace(0.0, 3.0, side)
+        q = np.array([[x, y] for x in xs for y in xs])[:n]
+        mission = Mission(q, Target(mu=[5.0, 12.0], Sigma=[[0.4, 0.0], [0.0, 0.4]]), 4.0, ws,
+                          constraints=Constraints(separation=0.5 * 3.0 / max(side - 1, 1)),
+                          solver=SolverOptions(intervals=20), name=f"L corridor, N = {n}")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            r = _timed_plans(mission, repeats)
+        plan = r.pop("plan")
+        rows.append({"N": n, **r, "energy_per_robot": plan.energy / n})
+        print(f"{n:>7} {r['first_s']:>10.3f} {r['build_s']:>10.3f} {r['solve_s']:>10.3f} {r['resolve_s']:>13.3f} "
+              f"{r['iterations']:>10} {plan.energy / n:>10.4f}", file=out)
+    return rows
+
+
+def bench_geodesic(Ks=(1, 2, 5, 10, 20, 40), out=sys.stdout):
     """Free-space plans against the closed-form geodesic energy N W2^2 / T, for growing K."""
-    from .geodesic import geodesic_energy
+    from .control import energy_rate
+    from .geodesic import Geodesic, geodesic_energy
     from .planner import plan as plan_mission
     from .problem import problem_from_dict
 
     q0 = [[5, 5], [5, 4], [4, 3], [6, 7], [9, 6], [7, 8], [3, 4], [2, 7], [4, 4], [6, 9]]
     targets = {"covariance": ({"mu": [15.0, 2.0], "Sigma": [[0.6, 0.3], [0.3, 0.4]]}, [15.0, 2.0, 0.6, 0.3, 0.4]),
                "variance": ({"mu": [15.0, 0.0], "sigma": 0.4}, [15.0, 0.0, 0.4])}
-    from .control import energy_rate
-    from .geodesic import Geodesic
-
     print("The plan's affine-map parametrisation contains the geodesic, so its error is rounding for every K.\n"
           "For contrast, the last column interpolates g (Sigma) linearly between the same knots: a naive\n"
           "discretisation on G, whose exact energy (Simpson, 400 points per interval) converges like 1/K^2.", file=out)
     print(f"{'abstraction':<12} {'K':>4} {'plan energy':>16} {'N W2^2/T':>16} {'plan error':>11} {'g-linear error':>15}",
           file=out)
+    rows = []
     for ab, (target, g1) in targets.items():
-        for K in (1, 2, 5, 10, 20, 40):
+        for K in Ks:
             problem = problem_from_dict({"abstraction": ab, "robots": {"positions": q0}, "horizon": {"T": 2.0},
                                          "target": target, "workspace": {"bounds": [[-100, 100], [-100, 100]]},
                                          "solver": {"intervals": K, "tol": 1e-10}})
@@ -175,40 +198,42 @@ def bench_geodesic(out=sys.stdout):
                 w[1:-1:2], w[2:-1:2] = 4, 2
                 vals = [energy_rate(ga + si * (gb - ga), rate, 10, 2, ab) for si in s]
                 lin += (b - a) / 1200 * float(np.dot(w, vals))
+            rows.append({"abstraction": ab, "K": K, "plan_error": abs(energy - exact) / exact,
+                         "linear_error": (lin - exact) / exact})
             print(f"{ab:<12} {K:>4} {energy:>16.10f} {exact:>16.10f} {abs(energy - exact) / exact:>11.1e} "
                   f"{(lin - exact) / exact:>15.2e}", file=out)
-
-
-def _swarm_mission():
-    import pathlib
-    import tomllib
-
-    path = pathlib.Path(__file__).resolve().parent.parent / "problems" / "swarm_100k.toml"
-    if path.exists():
-        return tomllib.loads(path.read_text())
-    raise FileNotFoundError(f"{path}: the benchmark uses the shipped swarm_100k mission's corridor")
+    return rows
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="python -m groupplan.bench", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="groupplan bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="which", required=True)
     law = sub.add_parser("law", help="closed-form law vs the QP, and against a numpy copy at large N")
     law.add_argument("--repeats", type=int, default=7)
     law.add_argument("--large", type=int, default=1_000_000, help="N for the large-N row (default 10^6)")
-    pl = sub.add_parser("plan", help="planning time at N = 10 and N = 10^6 on the same corridor")
-    pl.add_argument("--repeats", type=int, default=5)
-    pl.add_argument("--large", type=int, default=1_000_000, help="N for the large row (default 10^6)")
-    sub.add_parser("missions", help="plan and track every shipped mission (status, energy, tracking)")
+    pl = sub.add_parser("plan", help="planning time against N on an L-corridor with separation")
+    pl.add_argument("--repeats", type=int, default=3)
+    pl.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 1000])
+    mi = sub.add_parser("missions", help="first plan and re-solve of every shipped mission, then its tracked run")
+    mi.add_argument("--repeats", type=int, default=3)
+    mi.add_argument("names", nargs="*", help="missions (default: every problems/*.toml)")
     sub.add_parser("geodesic", help="free-space plans vs the closed-form geodesic, for growing K")
+    for p in (law, pl, mi):
+        p.add_argument("--quick", action="store_true", help="small sizes, one repeat (a smoke run)")
+    geo = sub.choices["geodesic"]
+    geo.add_argument("--quick", action="store_true", help="K = 1, 5 only")
     args = parser.parse_args(argv)
     if args.which == "law":
-        bench_law(size_large=args.large, repeats=args.repeats)
+        if args.quick:
+            bench_law((100,), 10_000, repeats=1, qp_repeats=1)
+        else:
+            bench_law(size_large=args.large, repeats=args.repeats)
     elif args.which == "plan":
-        bench_plan((10, args.large), repeats=args.repeats)
+        bench_plan((10, 20) if args.quick else tuple(args.sizes), repeats=1 if args.quick else args.repeats)
     elif args.which == "missions":
-        bench_missions()
+        bench_missions(args.names or (["paper_tunnel"] if args.quick else None), repeats=1 if args.quick else args.repeats)
     else:
-        bench_geodesic()
+        bench_geodesic((1, 5) if args.quick else (1, 2, 5, 10, 20, 40))
     return 0
 
 

@@ -99,11 +99,7 @@ def _build(mission, K, T, schedule, pairs, constrained):
                     th = TH[o * N + i, j]
                     n = ca.vertcat(ca.cos(th), ca.sin(th))
                     for k in (j, j + 1):
-                        qi = Q[k][:, i]
-                        if hasattr(obs, "vertices"):
-                            nlp.geq(ca.DM(obs.vertices) @ n - ca.dot(n, qi) - r, "obstacles", (obs.name, k))
-                        else:
-                            nlp.geq(ca.dot(n, ca.DM(obs.centre) - qi) - obs.radius - r, "obstacles", (obs.name, k))
+                        nlp.geq(obs.near_side(n) - ca.dot(n, Q[k][:, i]) - r, "obstacles", (obs.name, k))
     c = mission.constraints
     if c.max_speed is not None:
         for j in range(K):

@@ -112,6 +112,13 @@ class ConvexPolygon:
         """``max over the polygon of n . x`` for unit directions n (m, 2) or (2,)."""
         return np.max(np.atleast_2d(n) @ self.vertices.T, axis=1)
 
+    def near_side(self, n):
+        """CasADi rows ``n . v`` for every vertex v: the polygon lies beyond a line ``n . x = beta``
+        iff every row is >= beta (for a unit column n)."""
+        import casadi as ca
+
+        return ca.DM(self.vertices) @ n
+
     def signed_clearance(self, points):
         """``min_k (b_k - a_k^T x)``: > 0 inside (distance to the nearest edge line), < 0 outside."""
         p = np.asarray(points, dtype=float)
@@ -178,7 +185,7 @@ class ConvexPolygon:
                 sp, sq = b - a @ p, b - a @ q
                 if sp >= 0:
                     out.append(p)
-                if (sp >= 0) != (sq >= 0):
+                if (sp > 0 and sq < 0) or (sp < 0 and sq > 0):  # a proper crossing (a vertex on the line is kept above)
                     t = sp / (sp - sq)
                     out.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
             pts = out
@@ -246,6 +253,12 @@ class Disc:
     def support(self, n):
         n = np.atleast_2d(n)
         return n @ self.centre + self.radius
+
+    def near_side(self, n):
+        """The CasADi row ``n . c - R``: the disc lies beyond ``n . x = beta`` iff it is >= beta."""
+        import casadi as ca
+
+        return ca.mtimes(ca.DM(self.centre).T, n) - self.radius
 
     def distance(self, points):
         """Distance from points to the disc (< 0 inside it)."""

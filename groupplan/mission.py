@@ -109,13 +109,12 @@ class Target(_Frozen):
 
     def _check(self, abstraction):
         """Consistency with the mission's abstraction."""
-        name = self.name
-        if self.Sigma is not None and abstraction.name == "variance":
-            raise InputError(f"{name}.Sigma: the variance abstraction takes sigma (a number), not Sigma",
-                             key=f"{name}.Sigma")
-        if self.sigma is not None and abstraction.name == "covariance":
-            raise InputError(f"{name}.sigma: the covariance abstraction takes Sigma (a 2x2 matrix), not sigma",
-                             key=f"{name}.sigma")
+        name, want = self.name, abstraction.spread_key
+        given = "Sigma" if self.Sigma is not None else "sigma" if self.sigma is not None else want
+        if given != want:
+            kind = "a number" if want == "sigma" else "a 2x2 matrix"
+            raise InputError(f"{name}.{given}: the {abstraction.name} abstraction takes {want} ({kind}), not {given}",
+                             key=f"{name}.{given}")
 
     def vector(self, abstraction):
         """The target's group vector (needs mu and the spread)."""
@@ -378,11 +377,11 @@ class Mission(_Frozen):
         self.target = target if isinstance(target, Target) else _build(Target, target, "target")
         self.target._check(self.abstraction)
         if not (self.target.has_state or self.target.region is not None):
-            what = "sigma" if self.abstraction.name == "variance" else "Sigma"
-            raise InputError(f"target: give mu with its spread ({what}), or a region", key="target")
+            raise InputError(f"target: give mu with its spread ({self.abstraction.spread_key}), or a region",
+                             key="target")
         if self.target.mu is not None and self.target.spread is None and self.target.region is None:
-            what = "sigma" if self.abstraction.name == "variance" else "Sigma"
-            raise InputError(f"target: a target mean needs its spread too: give {what}, or a region", key="target")
+            raise InputError(f"target: a target mean needs its spread too: give {self.abstraction.spread_key}, or a "
+                             f"region", key="target")
         self.solver = solver if isinstance(solver, SolverOptions) else _build(SolverOptions, solver or {}, "solver")
         self.tracking = tracking if isinstance(tracking, TrackingOptions) else \
             _build(TrackingOptions, tracking or {}, "tracking")

@@ -12,15 +12,12 @@ __all__ = ["enclosure_outline", "draw_enclosure", "draw_polygons", "draw_discs",
 
 def enclosure_outline(mu, S, rho, abstraction, num=180):
     """Outline (num, 2) of ``{mu + x : x^T Sigma^{-1} x <= rho}`` (or the circle ``sqrt(rho sigma)``)."""
-    th = np.linspace(0, 2 * np.pi, num)
-    circle = np.column_stack([np.cos(th), np.sin(th)])
-    if np.ndim(S) == 0:
-        return np.asarray(mu)[:2] + np.sqrt(rho * float(S)) * circle
-    L = np.linalg.cholesky(np.asarray(S)[:2, :2])
-    return np.asarray(mu)[:2] + np.sqrt(rho) * circle @ L.T
+    from .abstraction import as_abstraction
+
+    return as_abstraction(abstraction, 2).outline(mu, S, rho, num)
 
 
-def draw_enclosure(ax, mu, S, rho, abstraction=None, **style):
+def draw_enclosure(ax, mu, S, rho, abstraction="covariance", **style):
     xy = enclosure_outline(np.asarray(mu), S, rho, abstraction)
     return ax.plot(xy[:, 0], xy[:, 1], **style)
 

@@ -1,4 +1,4 @@
-"""Group state, dphi, containment bounds and input errors (paper sec. 3.1, 4; DESIGN.md sec. 1, 5)."""
+"""Group state, dphi, containment bounds and input errors (paper sec. 3.1, 4; docs/design.md sec. 1, 5)."""
 
 import numpy as np
 import pytest
@@ -20,7 +20,7 @@ def test_paper_initial_group_state(paper_q0):
 
 
 def test_paper_invariant_bounds(paper_q0):
-    """DESIGN sec. 5: rho* for the paper's robots, computed here by an independent route.
+    """docs/design.md sec. 5: rho* for the paper's robots, computed here by an independent route.
 
     Circle (eq. 34): the farthest robot from mu = (5.1, 5.7) is (9, 6), |d|^2 = 3.9^2 + 0.3^2 =
     15.3, and sigma = 7.3, so rho* = 15.3 / 7.3 = 2.0959. Ellipse: max_i d_i^T Sigma^{-1} d_i with
@@ -35,7 +35,7 @@ def test_paper_invariant_bounds(paper_q0):
 
 
 def test_samuelson_bound_is_tight():
-    """One outlier and N-1 coincident robots reach |d|^2 = (N-1) sigma (DESIGN.md sec. 5)."""
+    """One outlier and N-1 coincident robots reach |d|^2 = (N-1) sigma (docs/design.md sec. 5)."""
     n = 7
     q = np.zeros((n, 2))
     q[0] = [3.0, 0.0]

@@ -52,6 +52,7 @@ def test_plan_writes_everything_and_verifies(planned):
     assert not list(out.glob(".groupplan-*"))  # no temporary file left behind
 
 
+@pytest.mark.slow
 def test_track_and_show_reuse_the_saved_plan(planned, tmp_path):
     out, _ = planned
     res = run("track", PAPER, "--plan", out, "--out", tmp_path / "k4", "--K-mu", "4", "--no-animation", "--json")
@@ -80,6 +81,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
     assert str(bad) in res.stderr and "robots" in res.stderr
 
 
+@pytest.mark.slow
 def test_no_plan_is_exit_3_naming_the_constraint(tmp_path):
     text = PAPER.read_text().replace("[constraints]", "[constraints]\nmax_speed = 2.0")
     path = tmp_path / "slow.toml"
@@ -95,6 +97,7 @@ def test_missing_plan_file_is_bad_input(tmp_path):
     assert res.returncode == 2 and "cannot read the saved plan" in res.stderr
 
 
+@pytest.mark.slow
 def test_verify_command_exit_status(planned):
     out, _ = planned
     res = run("verify", PAPER, "--plan", out, "--json", "--no-full-state")
@@ -104,6 +107,7 @@ def test_verify_command_exit_status(planned):
             "run_free_space", "run_target"} <= checks
 
 
+@pytest.mark.slow
 def test_a_run_that_breaks_a_promise_exits_1_and_says_which(planned, tmp_path):
     """Noise, a delay and 10 % stuck robots: whatever breaks (here the containment and the target)
     gives exit 1 and a last line that names the promise, the count, the worst value and the time;
@@ -119,6 +123,7 @@ def test_a_run_that_breaks_a_promise_exits_1_and_says_which(planned, tmp_path):
     assert any(not p["kept"] for p in summary["track"]["promises"].values())
 
 
+@pytest.mark.slow
 def test_a_wall_across_the_tunnel_exits_1(planned, tmp_path):
     out, _ = planned
     walled = tmp_path / "walled.toml"
@@ -130,6 +135,7 @@ def test_a_wall_across_the_tunnel_exits_1(planned, tmp_path):
     assert "free space broken" in last_line(res) and "robots ever outside the free space" in last_line(res)
 
 
+@pytest.mark.slow
 def test_failed_check_exit_1(tmp_path):
     """30 % of the robots stuck: the others cannot realise the plan; exit 1, and the table says
     which checks failed."""
@@ -146,6 +152,7 @@ def _tamper(src, tmp_path, change):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("change, field", [
     pytest.param(lambda d: d.update(status="failed"), "status 'failed'", id="failed-status"),
     pytest.param(lambda d: d.update(mu=d["mu"][:-3]), "mu", id="short-mu"),
@@ -162,6 +169,7 @@ def test_tampered_plans_are_refused_naming_the_field(planned, tmp_path, change, 
     assert field in res.stderr and str(path) in res.stderr and res.stderr.strip().count("\n") == 0
 
 
+@pytest.mark.slow
 def test_non_json_numbers_and_truncated_files_are_refused(planned, tmp_path):
     out, _ = planned
     text = (out / "plan.json").read_text()
@@ -180,6 +188,7 @@ def test_non_json_numbers_and_truncated_files_are_refused(planned, tmp_path):
     assert res.returncode == 2 and "run.npz" in res.stderr
 
 
+@pytest.mark.slow
 def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
     """A saved plan whose final mean moved by (3, 3), its energy recomputed: consistent enough to be
     tracked, but verify compares the plan with the mission and exits 1 naming plan_target."""
@@ -198,6 +207,7 @@ def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
     assert res.returncode == 1 and "plan_target" in last_line(res)
 
 
+@pytest.mark.slow
 def test_a_reused_folder_holds_one_run(planned, tmp_path):
     """Planning B with --no-track into A's folder removes A's run and verification; show then
     refuses the folder instead of drawing B's plan with A's robots."""

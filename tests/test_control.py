@@ -1,5 +1,5 @@
 """The decoupled law against independent computations: the QP, the SVD pseudo-inverse, scipy's
-Lyapunov solver, and the invariants the mathematics guarantees (DESIGN.md sec. 2-5)."""
+Lyapunov solver, and the invariants the mathematics guarantees (docs/design.md sec. 2-5)."""
 
 import zlib
 
@@ -18,6 +18,9 @@ CASES = [
     pytest.param("variance", 2, id="variance-2d"),
     pytest.param("variance", 3, id="variance-3d"),
 ]
+#: The same, with the 3-D sweeps in the slow set (they repeat the 2-D ones with bigger systems).
+SWEEP_CASES = [pytest.param(*c.values, id=c.id, marks=[pytest.mark.slow] if c.id.endswith("3d") else [])
+               for c in CASES]
 
 
 def _configurations(abstraction, d, count, seed):
@@ -33,7 +36,7 @@ def _configurations(abstraction, d, count, seed):
         yield q, g_dot
 
 
-@pytest.mark.parametrize("abstraction, d", CASES)
+@pytest.mark.parametrize("abstraction, d", SWEEP_CASES)
 def test_closed_form_matches_qp_and_pseudo_inverse(abstraction, d):
     """55 configurations per case (220 in all): closed form vs QP (OSQP, polished) <= 1e-8,
     vs the SVD minimum-norm solution of dphi u = g_dot <= 1e-12 (both relative 2-norm).
@@ -146,7 +149,7 @@ def test_moment_preserving_move_is_linear_time():
 
 @pytest.mark.parametrize("abstraction, d", CASES)
 def test_energy_identity(abstraction, d):
-    """sum |u_i|^2 = robot_energy(g, g_dot) = g_dot^T (dphi dphi^T)^{-1} g_dot (DESIGN.md sec. 3)."""
+    """sum |u_i|^2 = robot_energy(g, g_dot) = g_dot^T (dphi dphi^T)^{-1} g_dot (docs/design.md sec. 3)."""
     rng = np.random.default_rng(17)
     for n in (d + 1, 25, 3000):
         q = random_configuration(rng, n, d, correlation=0.9)
@@ -204,7 +207,7 @@ def test_proposition4_shape_and_orientation_preserved(paper_q0):
 
 def test_mahalanobis_invariance_under_eq13(paper_q0):
     """Under eq. (13) the robots move by an affine map, so m_i = d_i^T Sigma^{-1} d_i is constant
-    (DESIGN.md sec. 5); to 1e-9 along a rotating, stretching ellipse integrated by DOP853."""
+    (docs/design.md sec. 5); to 1e-9 along a rotating, stretching ellipse integrated by DOP853."""
     mu0 = paper_q0.mean(0)
     gs0 = gp.group_state(paper_q0)
     S_ref0 = _rotating_ellipse(0.0)[0]

@@ -403,3 +403,21 @@ def test_the_program_does_not_grow_with_n():
         assert plan.success and plan.margins["separation (every pair, every t)"]["min"] >= -1e-9
         sizes.append((ocp.nlp.nx, ocp.nlp.ng))
     assert sizes[0] == sizes[1]
+
+
+def test_obstacles_are_cleared_by_every_robot():
+    """A disc and a convex polygon between the start and the goal: each is cleared through a
+    separating line per interval; the exact per-robot segment check and the tracked run agree."""
+    data = free_space("covariance", K=12).to_dict()
+    data["workspace"] = {"bounds": [[-5.0, 25.0], [-10.0, 15.0]], "discs": [{"center": [10.0, 4.0], "radius": 1.5}],
+                         "polygons": [[[8.0, -3.0], [12.0, -3.0], [11.0, 0.5], [8.5, 0.0]]]}
+    data["robot_radius"] = 0.1
+    problem = gp.problem_from_dict(data)
+    plan = gp.plan(problem)
+    # margins are slacks beyond the built-in safety of 1e-7 of the workspace size (30 m here); IPOPT meets
+    # rows to 1e-8 of it, so the true clearance is positive
+    assert plan.margins["obstacles"]["min"] >= -1e-8 * 30 - 1e-12
+    report = gp.verify(problem, plan, full_state=False)
+    assert report["plan_free_space"].passed and report["plan_separation"].passed
+    run = gp.track(problem, plan)
+    assert run.passed and run.min_clearance > 0

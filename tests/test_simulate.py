@@ -16,7 +16,7 @@ def paper_track():
 
 def paper_energy_closed_form():
     """Energy of the two constant fields: N |mu_dot|^2 T + N sigma_dot^2/4 int dt/sigma (sec. 3 of
-    DESIGN.md); sigma is linear in phase 1, so int_0^1 dt/sigma = ln(sigma0/sigma1)/|sigma_dot|."""
+    docs/design.md); sigma is linear in phase 1, so int_0^1 dt/sigma = ln(sigma0/sigma1)/|sigma_dot|."""
     n = 10
     phase1 = n * (4.9**2 + 5.7**2) + n * 6.9**2 / 4 * np.log(7.3 / 0.4) / 6.9
     phase2 = n * 5.0**2
@@ -65,6 +65,8 @@ def test_rk4_converges_at_fourth_order():
 
 # ---------------------------------------------------------------- stabilisation, eq. 20-23
 CASES = [pytest.param(ab, d, id=f"{ab}-{d}d") for ab in ("covariance", "variance") for d in (2, 3)]
+SWEEP_CASES = [pytest.param(ab, d, id=f"{ab}-{d}d", marks=[pytest.mark.slow] if d == 3 else [])
+               for ab in ("covariance", "variance") for d in (2, 3)]
 
 
 def _target(d, abstraction):
@@ -89,7 +91,7 @@ def test_stabilisation_is_forward_euler_on_G(abstraction, d):
     assert np.allclose(r.g_dot_realised, r.g_dot_cmd, rtol=1e-9, atol=1e-9 * np.abs(e0).max())
 
 
-@pytest.mark.parametrize("abstraction, d", CASES)
+@pytest.mark.parametrize("abstraction, d", SWEEP_CASES)
 def test_proposition3_from_random_starts(abstraction, d):
     """Propositions 2 and 3: from 12 random configurations g converges, V of eq. (31) never
     increases, and every robot stays within Proposition 2's bound about mu_d."""

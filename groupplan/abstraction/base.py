@@ -125,6 +125,11 @@ class Abstraction(ABC):
 
     #: Name used in problem files and results ("covariance" or "variance").
     name = ""
+    #: The key of a state's spread in missions and problem files ("Sigma" or "sigma").
+    spread_key = ""
+    #: Whether the decoupled law only scales the formation (eq. 34: shape and orientation kept,
+    #: every distance scales with one factor) rather than mapping it by a general linear map.
+    preserves_shape = False
 
     def __init__(self, d=2):
         if isinstance(d, bool) or d not in (2, 3):
@@ -232,10 +237,11 @@ class Abstraction(ABC):
 
     def velocities_from_moments(self, mu, Sigma, dev, g_dot, *, method="auto"):
         """The law's velocities u (N, d) from the robots' moments and deviations (the node's view)."""
-        from .._kernels import affine_rows
+        from .._kernels import affine_rows, row_mean
 
         mu_dot, A = self.gain(mu, self.spread_of(Sigma), g_dot, method=method)
-        return affine_rows(dev, A, mu_dot)
+        # the computed deviations average to the rounding of mu, not to 0: centre the law on them
+        return affine_rows(dev, A, mu_dot - row_mean(dev) @ A)
 
     @abstractmethod
     def energy_rate(self, g, g_dot, n_robots):
@@ -246,6 +252,21 @@ class Abstraction(ABC):
     def support(self, S, rho, directions):
         """Support function of ``{mu + x : x in E}`` minus ``a^T mu``, for the unit rows ``a`` of
         ``directions`` (m, d): how far the enclosing set of scale rho reaches along each."""
+
+    def outline(self, mu, S, rho, num=180):
+        """Points (num, d = 2) on the boundary of the enclosing set of scale rho about (mu, S)."""
+        th = np.linspace(0, 2 * np.pi, num)
+        circle = np.column_stack([np.cos(th), np.sin(th)])
+        return np.asarray(mu)[:2] + circle @ self.enclosing_root(S, rho).T
+
+    @abstractmethod
+    def enclosing_root(self, S, rho):
+        """A matrix R (2 x 2) with the enclosing set = mu + R (unit disc)."""
+
+    @abstractmethod
+    def support_expr(self, P, F0, A_cols):
+        """Planner: the unit enclosing set's reach along the columns of A at a knot with map P,
+        a CasADi column (rho excluded)."""
 
     def enclosing_set_name(self):
         return "ellipse" if self.dim == 2 else "ellipsoid"

@@ -94,6 +94,8 @@ class Covariance(Abstraction):
     """
 
     name = "covariance"
+    spread_key = "Sigma"
+    preserves_shape = False
 
     @property
     def size(self):
@@ -201,12 +203,13 @@ class Covariance(Abstraction):
         assembled there, ``u = mu_dot + (E A_E) V^T``, without cancellation. The result is as
         accurate as a least-squares solve of the Jacobian equation (tested to cond 1e10).
         """
-        from .._kernels import affine_rows
+        from .._kernels import affine_rows, row_mean
 
         mu_dot, A = self.gain(mu, Sigma, g_dot, method=method)
         lam, V = np.linalg.eigh(Sigma)
         if not lam[-1] > REFINE_CONDITION * lam[0]:
-            return affine_rows(dev, A, mu_dot)
+            # the computed deviations average to the rounding of mu, not to 0: centre the law on them
+            return affine_rows(dev, A, mu_dot - row_mean(dev) @ A)
         _, Sd = self.unpack(np.concatenate([np.zeros(self.dim), np.asarray(g_dot, float)[self.dim:]]))
         E = dev @ V
         E -= E.mean(axis=0)
@@ -229,6 +232,15 @@ class Covariance(Abstraction):
     def support(self, S, rho, directions):
         a = np.atleast_2d(np.asarray(directions, dtype=float))
         return np.sqrt(rho * np.einsum("ij,jk,ik->i", a, S, a))
+
+    def enclosing_root(self, S, rho):
+        return np.sqrt(rho) * np.linalg.cholesky(np.asarray(S)[:2, :2])
+
+    def support_expr(self, P, F0, A_cols):
+        import casadi as ca
+
+        W = F0.T @ (P.T @ A_cols)  # |F0^T P^T a| = sqrt(a^T Sigma a)
+        return ca.sqrt(ca.sum1(W**2).T + 1e-16)
 
     def transport_map(self, S0, S1):
         from ..geodesic import spd_sqrt

@@ -21,6 +21,8 @@ class Variance(Abstraction):
     """
 
     name = "variance"
+    spread_key = "sigma"
+    preserves_shape = True
 
     @property
     def size(self):
@@ -84,6 +86,15 @@ class Variance(Abstraction):
     def support(self, S, rho, directions):
         a = np.atleast_2d(np.asarray(directions, dtype=float))
         return np.sqrt(rho * S) * np.linalg.norm(a, axis=1)
+
+    def enclosing_root(self, S, rho):
+        return np.sqrt(rho * float(S)) * np.eye(2)
+
+    def support_expr(self, P, F0, A_cols):
+        import casadi as ca
+
+        # the circle of radius sqrt(sigma) = phi |F0|_F: its reach along a is that times |a|
+        return ca.sqrt(ca.sumsqr(F0) + 1e-16) * P[0, 0] * ca.sqrt(ca.sum1(A_cols**2).T + 1e-16)
 
     def enclosing_set_name(self):
         return "circle" if self.dim == 2 else "sphere"

@@ -110,7 +110,7 @@ class EllipseEnclosure:
     def __init__(self, name, abstraction):
         self.name = name
         self.slots = 0
-        self.circle = abstraction.name == "variance"
+        self.abstraction = abstraction
 
     def declare(self, nlp):
         self.rho = nlp.param("rho", 1)
@@ -121,7 +121,7 @@ class EllipseEnclosure:
     def _support(self, ocp, k, A_cols):
         import casadi as ca
 
-        return ca.sqrt(self.rho) * ocp.abstraction_support(k, A_cols)
+        return ca.sqrt(self.rho) * self.abstraction.support_expr(ocp.Phis[k], ocp.F0, A_cols)
 
     def inside(self, ocp, k, A, b, margin):
         import casadi as ca
@@ -141,8 +141,6 @@ class EllipseEnclosure:
 
     def numeric_points(self, mu, Phi, start):
         """Points on the ellipse's outline (for checks and figures)."""
-        th = np.linspace(0, 2 * np.pi, 361)[:-1]
-        circle = np.column_stack([np.cos(th), np.sin(th)])
-        if self.circle:  # the variance abstraction's circle of radius sqrt(rho sigma)
-            return mu + np.sqrt(start.rho * np.sum(start.F0**2)) * circle @ Phi.T
-        return mu + np.sqrt(start.rho) * circle @ (Phi @ start.F0).T
+        ab = self.abstraction
+        S = ab.moved_spread(ab.spread_of(start.Sigma0), Phi)
+        return ab.outline(mu, S, start.rho, 361)[:-1]

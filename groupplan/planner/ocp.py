@@ -153,7 +153,7 @@ class GroupOCP:
         m, K = self.mission, self.K
         H = 2 * len(hull_of(m.q0)[0]) if m.constraints.bound == "hull" else 1
         cells = max(len(c.b) for c in m.workspace.free_cells)
-        obst = sum(H + (len(o.vertices) if hasattr(o, "vertices") else 1) for o in self.obstacles)
+        obst = sum(H + 8 for o in self.obstacles)
         pairs = 2 * PAIR_SLOTS if m.constraints.separation is not None else 0
         rows = K * (2 * H * cells + 2 * obst + pairs + 8)
         if rows > MAX_ROWS:
@@ -279,8 +279,8 @@ class GroupOCP:
         return cell_of, mu_w
 
     def _pair_slots(self, mission, st):
-        if mission.constraints.separation is None or mission.abstraction.name == "variance":
-            return 0
+        if mission.constraints.separation is None or mission.abstraction.preserves_shape:
+            return 0  # one scale moves every distance: the closest pair decides (no slots)
         n_pairs = st.n * (st.n - 1) // 2
         return min(getattr(self, "slots", 0) or PAIR_SLOTS, n_pairs)
 
@@ -316,17 +316,6 @@ class GroupOCP:
         self._compiled = nlp.compile(objective, options)
         self.builds += 1
 
-    def abstraction_support(self, k, A_cols):
-        """Support of the spread's unit set at knot k along the columns of A: ``|F0^T Phi_k^T a|``
-        (covariance) or ``phi_k |F0|_F |a|`` (variance), a (m, 1) column."""
-        import casadi as ca
-
-        W = self.F0.T @ (self.Phis[k].T @ A_cols)
-        if self.mission.abstraction.name == "variance":
-            scale = ca.sqrt(ca.sumsqr(self.F0) + 1e-16) * self.Phis[k][0, 0]
-            return scale * ca.sqrt(ca.sum1(A_cols**2).T + 1e-16)
-        return ca.sqrt(ca.sum1(W**2).T + 1e-16)
-
     def _margin(self, k):
         return self.mission.robot_radius + (self.safety if k else -self.mission.workspace.tolerance)
 
@@ -353,11 +342,7 @@ class GroupOCP:
                 for k in (j, j + 1):
                     self.nlp.geq(beta - self.enclosure.reach(self, k, n) - self._margin(k), "obstacles",
                                  (f"{obs.name} (group side)", k))
-                if hasattr(obs, "vertices"):
-                    far = ca.DM(obs.vertices) @ n - beta
-                else:
-                    far = ca.mtimes(ca.DM(obs.centre).T, n) - obs.radius - beta
-                self.nlp.geq(far, "obstacles", (f"{obs.name} (obstacle side)", j))
+                self.nlp.geq(obs.near_side(n) - beta, "obstacles", (f"{obs.name} (obstacle side)", j))
 
     def _step_maps(self, mission):
         """Symmetric positive definite step maps: the decoupled law realises the planned motion."""
@@ -403,7 +388,7 @@ class GroupOCP:
         minimum over every interval is certified after every solve)."""
         if mission.constraints.separation is None:
             return
-        if mission.abstraction.name == "variance":  # phi linear and positive: the knots decide
+        if mission.abstraction.preserves_shape:  # one scale phi, linear and positive: the knots decide
             self.sep = self.nlp.param("sep", 1)
             self.l_min = self.nlp.param("l_min", 1)
             for k in range(1, self.K + 1):
@@ -468,7 +453,7 @@ class GroupOCP:
             values["T"] = mission.T
         if mission.constraints.separation is not None:
             values["sep"] = mission.constraints.separation
-            if mission.abstraction.name == "variance":
+            if mission.abstraction.preserves_shape:
                 values["l_min"] = st.l_min
         for name, fn in self.state_params.items():
             values[name] = fn(mission)

@@ -73,16 +73,9 @@ def _candidates(abstraction, start, enclosure, state):
     """Formations the robots may have at a state: [(points, lipschitz)], and the grid step."""
     mu, S = state.mu, state.spread
     if enclosure.name != "hull":  # the ellipse (circle) itself: points on its outline
-        Sigma = S if np.ndim(S) == 2 else (S / np.trace(start.Sigma0)) * start.Sigma0
-        th = np.linspace(0, 2 * np.pi, 721)[:-1]
-        circle = np.column_stack([np.cos(th), np.sin(th)])
-        if np.ndim(S) == 0:
-            circle = circle * np.sqrt(start.rho * S)
-            return [(mu + circle, 0.0)], 0.0
-        L = np.linalg.cholesky(Sigma)
-        return [(mu + np.sqrt(start.rho) * circle @ L.T, 0.0)], 0.0
+        return [(abstraction.outline(mu, S, start.rho, 721)[:-1], 0.0)], 0.0
     M = abstraction.transport_map(abstraction.spread_of(start.Sigma0), S)
-    if np.ndim(S) == 0:
+    if abstraction.preserves_shape:  # the final formation is fixed: no orientation to search
         return [(mu + start.hull @ M.T, 0.0)], 0.0
     from ..geodesic import spd_sqrt
 
@@ -173,7 +166,7 @@ def check_pairs(mission, start):
     if start.l_min < s - tol:
         raise InfeasibleProblemError(f"separation at t = 0: the closest robots are {start.l_min:.4g} apart, less "
                                      f"than constraints.separation = {s:g}")
-    if mission.abstraction.name == "variance" and np.isfinite(start.l_min):
+    if mission.abstraction.preserves_shape and np.isfinite(start.l_min):
         # eq. (34) keeps the shape: distances scale with phi, so phi >= s / l_min everywhere
         phi = s / start.l_min
         pts = start.hull * phi
