@@ -163,7 +163,9 @@ def _track(mission, plan, args, rep):
 
 def _plan_summary(plan):
     d = plan.to_dict()
-    return {k: d[k] for k in ("status", "energy", "T", "build_time", "solve_time", "iterations", "margins", "bound")}
+    out = {k: d[k] for k in ("status", "energy", "T", "build_time", "solve_time", "iterations", "margins", "bound")}
+    out["closest_pair"] = plan.closest_pair() if plan._q0 is not None else None
+    return out
 
 
 def _outputs(run, plan, mission, out, args, rep):
@@ -218,10 +220,12 @@ def cmd_plan(args, rep):
     rep.say(f"planning {mission.name}: {mission.n_robots} robots, {mission.abstraction.name} abstraction, "
             f"K = {args.intervals or mission.solver.intervals}")
     plan = plan_mission(mission, intervals=args.intervals)
-    rep.say(f"plan {plan.status}: energy {plan.energy:.6g}, T = {plan.T:.4g}, build {plan.build_time:.2f} s, "
-            f"solve {plan.solve_time:.2f} s ({plan.iterations} iterations, bound {plan.bound!r})")
-    write_plan(plan, mission, out)
     summary = {"problem": mission.name, "plan": _plan_summary(plan), "files": ["plan.json"]}
+    pair = summary["plan"]["closest_pair"]
+    rep.say(f"plan {plan.status}: energy {plan.energy:.6g}, T = {plan.T:.4g}, build {plan.build_time:.2f} s, "
+            f"solve {plan.solve_time:.2f} s ({plan.iterations} iterations, bound {plan.bound!r}), closest pair "
+            f"{'' if pair['exact'] else '>= '}{pair['distance']:.4g} at t = {pair['t']:.4g}")
+    write_plan(plan, mission, out)
     run = report = None
     if not args.no_track:
         run = _track(mission, plan, args, rep)

@@ -146,9 +146,11 @@ def group_state_figure(result, reference=None, *, separation=None, figsize=(11, 
     if clearance is not None:
         ax3.plot(result.step_t, clearance, label="worst robot's free-space clearance [m]")
     sep = result.monitors.get("separation")
-    if sep is not None and separation is not None:
-        ax3.plot(result.step_t, sep + separation, label=f"closest pair [m] (>= {separation:g})")
-        ax3.axhline(separation, color="tab:orange", lw=0.8, ls="--")
+    if sep is not None:  # the monitor records distance minus the separation (0 without one)
+        req = separation or 0.0
+        ax3.plot(result.step_t, sep + req, label="closest pair [m]" + (f" (>= {req:g})" if separation else ""))
+        if separation:
+            ax3.axhline(separation, color="tab:orange", lw=0.8, ls="--")
     ax3.axhline(0, color="k", lw=0.8)
     ax3.set_title("margins (> 0: safe)")
     ax4 = ax3.twinx()

@@ -29,6 +29,9 @@ __all__ = ["TrackResult", "Promise", "track", "control_period_for", "TARGET_TOLE
 #: A run reaches its target when the 2-Wasserstein distance between its final group state and the
 #: target (mean and spread together, a length) is within this fraction of the workspace's size.
 TARGET_TOLERANCE = 1e-3
+#: Without a separation constraint the closest pair is still measured at every step up to this N
+#: (a k-d tree per step); above, at the snapshot instants.
+CLOSEST_PAIR_EVERY_STEP = 20_000
 
 
 @dataclass
@@ -75,7 +78,8 @@ class TrackResult:
     robots_outside : int
         How many robots were ever outside the free space.
     closest_pair : float
-        Smallest distance between two robots over the run (NaN when not monitored).
+        Smallest distance between two robots over the run: at every integration step (with a
+        separation constraint, or up to 20 000 robots), else at the snapshot instants.
     min_margin : float
         Worst containment margin in the enclosing set.
     tracking_error : float
@@ -210,8 +214,9 @@ def track(mission, plan, *, control_period=None, dt=None, gains=None, faults=Non
     tol = mission.workspace.tolerance
     watch = [Clearance(mission.workspace, mission.robot_radius, mission.n_robots)]
     sep = mission.constraints.separation
-    if sep is not None:
-        watch.append(Separation(sep, tol))
+    if sep is not None or mission.n_robots <= CLOSEST_PAIR_EVERY_STEP:
+        # the closest pair is measured at every step (a promise with a separation, a figure without)
+        watch.append(Separation(sep if sep is not None else 0.0, tol))
     bound = mission.constraints.bound
     run = simulate(mission.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step, integrator=integrator,
                    hold=hold, faults=faults, bound="invariant" if bound == "hull" else bound, record=record,
@@ -220,9 +225,16 @@ def track(mission, plan, *, control_period=None, dt=None, gains=None, faults=Non
     err = float(np.abs(run.g - plan.sample(run.t)).max())
     target_error, target_detail = _target_error(mission, run)
     ratio = run.energy_total / plan.energy if plan.energy > 0 else math.nan
+    if len(watch) > 1:
+        closest = watch[1].worst + watch[1].separation
+    else:  # a large swarm without a separation: the closest pair at the instants every robot was kept
+        from scipy.spatial import cKDTree
+
+        closest = min((float(cKDTree(q).query(q, k=2)[0][:, 1].min()) for q in run.snapshots.astype(float)
+                       if np.isfinite(q).all()), default=math.nan)
     result = TrackResult(simulation=run, plan=plan, energy=run.energy_total, plan_energy=plan.energy,
                          energy_ratio=ratio, min_clearance=watch[0].worst, robots_outside=watch[0].count,
-                         closest_pair=(watch[1].worst + sep) if sep is not None else math.nan,
+                         closest_pair=closest,
                          min_margin=run.min_margin, tracking_error=err, target_error=target_error, exact=exact)
     result.promises = promises(mission, result, watch, target_detail)
     return result

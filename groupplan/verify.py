@@ -193,8 +193,9 @@ def check_free_space(mission, plan):
         bad_robots |= set(np.flatnonzero((gap > 0) | (obst < -ws.tolerance)).tolist())
     ok = worst_gap == 0 and worst_obs >= -ws.tolerance
     value = -worst_gap if worst_gap > 0 else (worst_obs if np.isfinite(worst_obs) else 0.0)
-    detail = (f"every robot's segment in the free space at every t; closest obstacle approach "
-              f"{worst_obs:.4g}" if ok else f"{len(bad_robots)} robots leave the free space: {where}")
+    approach = f"closest obstacle approach {worst_obs:.4g}" if np.isfinite(worst_obs) else "no obstacles"
+    detail = (f"every robot's segment in the free space at every t; {approach}" if ok else
+              f"{len(bad_robots)} robots leave the free space: {where}")
     return Check("plan_free_space", value, -ws.tolerance, ok, detail)
 
 

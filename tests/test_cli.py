@@ -83,7 +83,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
 
 @pytest.mark.slow
 def test_no_plan_is_exit_3_naming_the_constraint(tmp_path):
-    text = PAPER.read_text().replace("[constraints]", "[constraints]\nmax_speed = 2.0")
+    text = PAPER.read_text() + "\n[constraints]\nmax_speed = 2.0\n"
     path = tmp_path / "slow.toml"
     path.write_text(text)
     res = run("plan", path, "--out", tmp_path / "o", "--quiet")

@@ -54,3 +54,15 @@ def test_faults():
     assert rows["nominal tracking"]["error"] <= 1e-10
     assert 1e-3 < rows["noise 0.02 + delay 3"]["error"] <= 0.05
     assert rows["dropout 25% at 3 s"]["jump"] > 0.05 and rows["dropout 25% at 3 s"]["error"] <= 1e-4
+
+
+def test_readme_library_snippet_runs():
+    """README's library example is run as written (its own asserts are part of the test)."""
+    import re
+
+    text = (EXAMPLES.parent / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "README has a python example"
+    namespace = {}
+    exec(compile(blocks[0], "README.md", "exec"), namespace)  # noqa: S102 - the project's own README
+    assert namespace["run"].passed and namespace["plan"].success

@@ -64,15 +64,15 @@ def test_geodesic_energy_is_the_full_state_minimum():
 
 
 def test_waypoints_follow_an_intervals_override():
-    """A waypoint at t = 3 of a 6 s mission sits on knot 30 of 60 and knot 60 of 120; with 20
-    intervals t = 3 is knot 10; with 25 it is no knot at all, which is an input error."""
+    """A waypoint at t = 6 of a 12 s mission sits on knot 30 of 60; with 20 intervals it is knot 10;
+    with 25 it is no knot at all (6 / 12 * 25 = 12.5), which is an input error."""
     problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
-    with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t = 3 is not a knot for intervals = 25"):
+    with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t = 6 is not a knot for intervals = 25"):
         gp.plan(problem, intervals=25)
     with pytest.raises(gp.InputError, match="intervals must be a whole number"):
         gp.plan(problem, intervals=2.7)
     plan = gp.plan(problem, intervals=20)
-    assert np.allclose(plan(3.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
+    assert np.allclose(plan(6.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
 
 
 def test_variance_abstraction_plans_and_tracks_collinear_robots():
@@ -176,8 +176,8 @@ def test_shipped_missions_tracked(name):
     sep = problem.constraints.separation
     if sep is not None:
         assert run.closest_pair >= sep * (1 - 1e-9)
-    if name == "gather_spread":  # the waypoint: the tight formation in the gate at t = 3
-        assert np.allclose(plan(3.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
+    if name == "gather_spread":  # the waypoint: the tight formation in the gate at t = 6
+        assert np.allclose(plan(6.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
 
 
 def test_s_bend_variance_passes_with_the_exact_hull_but_not_as_a_circle():
@@ -421,3 +421,21 @@ def test_obstacles_are_cleared_by_every_robot():
     assert report["plan_free_space"].passed and report["plan_separation"].passed
     run = gp.track(problem, plan)
     assert run.passed and run.min_clearance > 0
+
+
+def test_an_acceptable_but_not_optimal_plan_warns():
+    """IPOPT stopping at its 'acceptable' level (forced here through solver.ipopt) is reported as
+    status 'inaccurate' with a warning, never as optimal."""
+    problem = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    loose = problem.replace(solver=problem.solver.replace(max_iter=6, ipopt={"acceptable_tol": 1e3,
+                                                                             "acceptable_iter": 1}))
+    with pytest.warns(UserWarning, match="acceptable but not optimal"):
+        plan = gp.plan(loose, raise_on_failure=False)
+    assert plan.status == "inaccurate" and plan.ipopt_status == "Solved_To_Acceptable_Level"
+
+
+def test_unknown_ipopt_options_are_refused():
+    with pytest.raises(gp.InputError, match=r"solver\.ipopt\.max_itr: not an IPOPT option"):
+        gp.SolverOptions(ipopt={"max_itr": 3})
+    with pytest.raises(gp.InputError, match=r"solver\.ipopt\.mu_init must be a number"):
+        gp.SolverOptions(ipopt={"mu_init": "small"})

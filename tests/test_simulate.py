@@ -260,3 +260,17 @@ def test_large_n_records_a_subset():
     assert r.positions.shape == (51, 1000, 2)
     assert r.speed_max.shape == (20_000,)
     assert abs(r.min_margin) <= 1e-9
+
+
+def test_the_geodesic_as_a_reference_is_tracked_exactly():
+    """docs/design.md sec. 4: along the Bures-Wasserstein geodesic every robot moves at constant
+    velocity, so robots that hold the velocity they compute (hold='velocity') realise it exactly:
+    the energy is N W2^2 / T to 1e-9 and the final state is the target's, for any control period."""
+    q0 = PAPER_Q0
+    g0 = gp.group_state(q0).vector
+    g1 = np.array([15.0, 2.0, 0.6, 0.3, 0.4])
+    geo = gp.Geodesic(g0, g1, 2.0, d=2, abstraction="covariance")
+    r = gp.simulate(q0, gp.Track(geo, gp.Gains(2.0, 2.0)), 2.0, control_period=0.05, hold="velocity")
+    assert r.energy_total == pytest.approx(geo.energy(10), rel=1e-9)
+    assert np.allclose(r.g[-1], g1, atol=1e-9)
+    assert geo.energy(10) == pytest.approx(gp.geodesic_energy(g0, g1, 2.0, 10, 2, "covariance"), rel=1e-14)

@@ -101,12 +101,13 @@ def test_faults_that_break_promises_are_failures(tunnel):
 
 
 def test_a_safe_faulty_run_passes(tunnel):
-    """Broadcast noise 0.001 with a one-period delay: every robot still applies one affine law, the
-    formation stays affine (containment kept to rounding), clear of the walls, on target."""
+    """The group starts 7 cm off its plan (a fault): every robot still applies one affine law, the
+    formation keeps its shape (separation and containment as planned), the feedback brings it back
+    (K = 2: e^{-4} of the offset left at T), and it stays clear of the walls: the run passes."""
     mission, plan = tunnel
-    run = gp.track(mission, plan, faults=gp.Faults(broadcast_noise=0.001, delay=1, seed=3))
+    run = gp.track(mission, plan, faults=gp.Faults(initial_offset=(0.05, 0.05)))
     assert run.passed, [p.line() for p in run.broken]
-    assert not run.exact and abs(run.energy_ratio - 1) > 1e-9  # the faults act
+    assert not run.exact and run.tracking_error >= 0.05 - 1e-9  # the fault acts: g starts 0.05 off
 
 
 def test_lost_robots_are_a_broken_promise(tunnel):

@@ -45,15 +45,15 @@ def test_a_moved_target_fails_plan_target(gather):
     mu[-1] += [3.0, 3.0]
     report = gp.verify(mission, tampered(plan, mu=mu), full_state=False)
     assert not report["plan_target"].passed
-    assert "target at t = 6" in report["plan_target"].detail and report["plan_target"].value > 0.1
+    assert "target at t = 12" in report["plan_target"].detail and report["plan_target"].value > 0.1
 
 
 def test_a_wrong_waypoint_fails_plan_target(gather):
     mission, plan = gather
     Phi = plan.Phi.copy()
-    Phi[10] = Phi[10] * 1.01  # the waypoint's knot (t = 3 of 6 with K = 20)
+    Phi[10] = Phi[10] * 1.01  # the waypoint's knot (t = 6 of 12 with K = 20)
     report = gp.verify(mission, tampered(plan, Phi=Phi), full_state=False)
-    assert not report["plan_target"].passed and "waypoints[0] at t = 3" in report["plan_target"].detail
+    assert not report["plan_target"].passed and "waypoints[0] at t = 6" in report["plan_target"].detail
 
 
 def test_a_segment_through_the_wall_fails_plan_free_space(gather):

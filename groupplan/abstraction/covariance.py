@@ -206,10 +206,17 @@ class Covariance(Abstraction):
         from .._kernels import affine_rows, row_mean
 
         mu_dot, A = self.gain(mu, Sigma, g_dot, method=method)
-        lam, V = np.linalg.eigh(Sigma)
-        if not lam[-1] > REFINE_CONDITION * lam[0]:
+        if self.dim == 2:  # closed-form eigenvalues: no LAPACK call on the well-conditioned path
+            (s1, s2), (_, s3) = Sigma.tolist()
+            lam_min = lambda_min_2x2(s1, s2, s3)
+            well = s1 + s3 - lam_min <= REFINE_CONDITION * lam_min
+        else:
+            lam = np.linalg.eigvalsh(Sigma)
+            well = lam[-1] <= REFINE_CONDITION * lam[0]
+        if well:
             # the computed deviations average to the rounding of mu, not to 0: centre the law on them
             return affine_rows(dev, A, mu_dot - row_mean(dev) @ A)
+        lam, V = np.linalg.eigh(Sigma)
         _, Sd = self.unpack(np.concatenate([np.zeros(self.dim), np.asarray(g_dot, float)[self.dim:]]))
         E = dev @ V
         E -= E.mean(axis=0)

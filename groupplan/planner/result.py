@@ -17,6 +17,8 @@ __all__ = ["Plan", "exact_energy", "PLAN_FORMAT"]
 #: Format of a plan saved with :meth:`Plan.to_dict` (plan.json).
 PLAN_FORMAT = "groupplan.plan/2"
 SUCCESS = ("optimal", "inaccurate")
+#: Up to this many robots the closest pair of a plan is computed exactly (a lower bound above).
+EXACT_PAIRS_BELOW = 20_000
 
 
 def exact_energy(times, mu, Phi, Sigma0, n_robots):
@@ -201,6 +203,40 @@ class Plan:
     def knot_positions(self, q0=None):
         """Every robot at every knot, (K + 1, N, 2): the segments' end points."""
         return self.robot_positions(self.times, q0)
+
+    def closest_pair(self, q0=None, *, exact_below=EXACT_PAIRS_BELOW):
+        """The closest pair of robots over the whole plan: ``{"distance", "t", "pair", "exact"}``.
+
+        Exact (the minimum over t of every pair's distance within every interval, certified by
+        :func:`groupplan.pairs.closest_pairs`) up to ``exact_below`` robots; above, a certified
+        lower bound ``l_min(0) min_t sigma_min(Phi(t))`` (every pair vector is at least l_min long
+        at t = 0 and no map shrinks a vector by more than its smallest singular value).
+        """
+        from scipy.spatial import cKDTree
+
+        from ..pairs import closest_pairs
+
+        dev = self._deviations(q0)
+        if dev.shape[0] <= exact_below:
+            best = (np.inf, np.nan, None)
+            for j in range(self.K):
+                pairs, m, s, bound = closest_pairs(dev, self.Phi[j], self.Phi[j + 1], count=1)
+                i = int(np.argmin(m))
+                if m[i] < best[0]:
+                    t = self.times[j] + s[i] * (self.times[j + 1] - self.times[j])
+                    best = (float(m[i]), float(t), (int(pairs[i, 0]), int(pairs[i, 1])))
+            return {"distance": best[0], "t": best[1], "pair": best[2], "exact": True}
+        dist, idx = cKDTree(dev).query(dev, k=2)
+        l_min = float(dist[:, 1].min())
+        worst, t_worst = np.inf, 0.0
+        for j in range(self.K):
+            for a in np.linspace(0.0, 1.0, 65):
+                smin = float(np.linalg.svd((1 - a) * self.Phi[j] + a * self.Phi[j + 1], compute_uv=False)[-1])
+                if smin < worst:
+                    worst, t_worst = smin, self.times[j] + a * (self.times[j + 1] - self.times[j])
+        # sigma_min is 1-Lipschitz in the matrix: between grid points it can drop by |dPhi| / 128
+        drop = max(float(np.linalg.norm(self.Phi[j + 1] - self.Phi[j], 2)) for j in range(self.K)) / 128
+        return {"distance": l_min * max(worst - drop, 0.0), "t": float(t_worst), "pair": None, "exact": False}
 
     # ------------------------------------------------------------------ saving
     def to_dict(self):

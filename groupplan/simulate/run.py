@@ -22,7 +22,7 @@ from .integrators import integrator_of
 from .monitors import Containment
 from .result import SimulationResult
 
-__all__ = ["simulate", "GroupNode", "Recorder", "DEFAULT_RECORDED"]
+__all__ = ["simulate", "ClosedLoop", "GroupNode", "Recorder", "DEFAULT_RECORDED"]
 
 #: Robots whose trajectories are recorded when ``record`` is not given: all up to this N.
 DEFAULT_RECORDED = 1000
@@ -189,72 +189,97 @@ def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator=
     stuck, drops = faults.checked(n_rob, d)
     q = faults.apply_initial(q)
     rho = containment_rho(q, ab, bound)  # raises DegenerateConfigurationError (bad input) at t = 0
-    ids = _recorded(record, n_rob)
     if isinstance(snapshots, bool) or not isinstance(snapshots, (int, np.integer)) or snapshots < 0:
         raise InputError(f"snapshots must be a whole number >= 0; got {snapshots!r}")
-    rec = Recorder(n_per, n_sub, Tc, h, ids, n_rob, d, ab.size, np.linspace(0.0, n_per * Tc, int(snapshots)))
-    containment = Containment(ab, rho, n_rob)
-    node = GroupNode(ab, behavior, faults, n_rob)
-    present = np.ones(n_rob, bool)
-    stuck_now = np.zeros(n_rob, bool)
-    energy, drop_k = 0.0, 0
-    every = np.arange(n_rob)
-    monitor_values = {m.name: np.full(n_per * n_sub + 1, np.nan) for m in monitors}
-
-    def watch(s, tau, qa, mu, Sigma):
-        idx = None if qa.shape[0] == n_rob else every[present]
-        rec.margin[s] = containment.measure(tau, qa, idx, mu, Sigma)
-        for m in monitors:
-            monitor_values[m.name][s] = m(tau, qa, idx)
-        rec.step(s, q)
-
+    loop = ClosedLoop(q, behavior, ab, holder, Tc, n_sub, n_per, faults=faults, stuck=stuck, drops=drops, rho=rho,
+                      record=_recorded(record, n_rob), snapshots=int(snapshots), monitors=monitors)
     for k in range(n_per):
-        t = k * Tc
-        while drop_k < len(drops) and drops[drop_k][0] <= t + 1e-12 * Tc:
-            present[drops[drop_k][1]] = False
-            drop_k += 1
-        if not stuck_now.any() and stuck.any() and t >= faults.stuck_at - 1e-12 * Tc:
-            stuck_now = stuck
-        moving = present & ~stuck_now
-        qa, mu, Sigma, dev = node.measure(t, q, present, "at the group node")
-        g_true = ab.pack(mu, Sigma)
-        rec.control(k, g_true, q)
-        t_b, g_b, cmd_b = node.broadcast(t, g_true)
-        rec.g_broadcast[k], rec.g_dot_cmd[k] = g_b, cmd_b
-        all_move = moving.all()
-        qm = q if all_move else q[moving]
-        motion = holder.prepare(t, t_b, g_b, cmd_b, qm)
-        u = np.zeros_like(q)
-        u[moving] = motion.velocities(qm, t)
-        rec.g_dot_realised[k] = ab.realised_velocity(dev, u[present])
-        for j in range(n_sub):
-            s = k * n_sub + j
-            tau = t + j * h
-            if j:
-                qa, mu, Sigma, _ = node.measure(tau, q, present, "during the control period")
-            watch(s, tau, qa, mu, Sigma)
-            qm = q if all_move else q[moving]
-            q_next, e = motion.advance(qm, tau, h)
-            energy += e
-            speed = motion.speed
-            if all_move:
-                np.maximum(rec.speed_max, speed, out=rec.speed_max)
-                q = q_next
-            else:
-                rec.speed_max[moving] = np.maximum(rec.speed_max[moving], speed)
-                q[moving] = q_next
-        rec.energy[k + 1] = energy
+        loop.period(k)
         if progress is not None:
             progress((k + 1) / n_per)
+    return loop.result(bound, stepper.name)
 
-    t_end = n_per * Tc
-    qa, mu, Sigma, _ = node.measure(t_end, q, present, "at the final time")
-    rec.control(n_per, ab.pack(mu, Sigma), q)
-    watch(n_per * n_sub, t_end, qa, mu, Sigma)
-    summaries = {m.name: m.summary() for m in (containment, *monitors)}
-    return SimulationResult(
-        t=rec.t, g=rec.g, g_broadcast=rec.g_broadcast, g_dot_cmd=rec.g_dot_cmd, g_dot_realised=rec.g_dot_realised,
-        energy=rec.energy, step_t=rec.step_t, margin=rec.margin, speed_max=rec.speed_max, positions=rec.positions,
-        robot_ids=ids, q_final=q, present=present.copy(), rho=rho, bound=bound, abstraction=ab, n_robots=n_rob,
-        control_period=Tc, dt=h, integrator=stepper.name, faults=faults, hold=holder.name, monitors=monitor_values,
-        summaries=summaries, snapshot_t=rec.snapshot_t, snapshots=rec.snapshots, stuck=stuck.copy())
+
+class ClosedLoop:
+    """The closed loop's state between control periods: the robots, who is present and who is
+    stuck, the group node, the hold, the recorder and the monitors. :func:`simulate` runs it from
+    start to end; a caller can also run it period by period and change its behaviour in between
+    (re-planning)."""
+
+    def __init__(self, q, behavior, abstraction, holder, Tc, n_sub, n_per, *, faults, stuck, drops, rho, record,
+                 snapshots, monitors):
+        n_rob, d = q.shape
+        self.q, self.ab, self.holder = q, abstraction, holder
+        self.Tc, self.n_sub, self.n_per, self.h = Tc, n_sub, n_per, Tc / n_sub
+        self.faults, self.stuck, self.drops, self.drop_k = faults, stuck, drops, 0
+        self.node = GroupNode(abstraction, behavior, faults, n_rob)
+        self.rec = Recorder(n_per, n_sub, Tc, self.h, record, n_rob, d, abstraction.size,
+                            np.linspace(0.0, n_per * Tc, snapshots))
+        self.containment = Containment(abstraction, rho, n_rob)
+        self.monitors = tuple(monitors)
+        self.monitor_values = {m.name: np.full(n_per * n_sub + 1, np.nan) for m in self.monitors}
+        self.present = np.ones(n_rob, bool)
+        self.stuck_now = np.zeros(n_rob, bool)
+        self.energy = 0.0
+        self.rho = rho
+        self._every = np.arange(n_rob)
+
+    def _watch(self, s, tau, qa, mu, Sigma):
+        idx = None if qa.shape[0] == self.q.shape[0] else self._every[self.present]
+        self.rec.margin[s] = self.containment.measure(tau, qa, idx, mu, Sigma)
+        for m in self.monitors:
+            self.monitor_values[m.name][s] = m(tau, qa, idx)
+        self.rec.step(s, self.q)
+
+    def _faults_at(self, t):
+        while self.drop_k < len(self.drops) and self.drops[self.drop_k][0] <= t + 1e-12 * self.Tc:
+            self.present[self.drops[self.drop_k][1]] = False
+            self.drop_k += 1
+        if not self.stuck_now.any() and self.stuck.any() and t >= self.faults.stuck_at - 1e-12 * self.Tc:
+            self.stuck_now = self.stuck
+
+    def period(self, k):
+        """One control period: measure, broadcast, and move the robots by the hold for n_sub steps."""
+        ab, rec, node, h = self.ab, self.rec, self.node, self.h
+        t = k * self.Tc
+        self._faults_at(t)
+        moving = self.present & ~self.stuck_now
+        all_move = moving.all()
+        qa, mu, Sigma, dev = node.measure(t, self.q, self.present, "at the group node")
+        rec.control(k, ab.pack(mu, Sigma), self.q)
+        t_b, g_b, cmd_b = node.broadcast(t, ab.pack(mu, Sigma))
+        rec.g_broadcast[k], rec.g_dot_cmd[k] = g_b, cmd_b
+        motion = self.holder.prepare(t, t_b, g_b, cmd_b, self.q if all_move else self.q[moving])
+        u = np.zeros_like(self.q)
+        u[moving] = motion.velocities(self.q if all_move else self.q[moving], t)
+        rec.g_dot_realised[k] = ab.realised_velocity(dev, u[self.present])
+        for j in range(self.n_sub):
+            s, tau = k * self.n_sub + j, t + j * h
+            if j:
+                qa, mu, Sigma, _ = node.measure(tau, self.q, self.present, "during the control period")
+            self._watch(s, tau, qa, mu, Sigma)
+            q_next, e = motion.advance(self.q if all_move else self.q[moving], tau, h)
+            self.energy += e
+            if all_move:
+                np.maximum(rec.speed_max, motion.speed, out=rec.speed_max)
+                self.q = q_next
+            else:
+                rec.speed_max[moving] = np.maximum(rec.speed_max[moving], motion.speed)
+                self.q[moving] = q_next
+        rec.energy[k + 1] = self.energy
+
+    def result(self, bound, integrator):
+        """The final measurement and the :class:`SimulationResult`."""
+        ab, rec = self.ab, self.rec
+        t_end = self.n_per * self.Tc
+        qa, mu, Sigma, _ = self.node.measure(t_end, self.q, self.present, "at the final time")
+        rec.control(self.n_per, ab.pack(mu, Sigma), self.q)
+        self._watch(self.n_per * self.n_sub, t_end, qa, mu, Sigma)
+        summaries = {m.name: m.summary() for m in (self.containment, *self.monitors)}
+        return SimulationResult(
+            t=rec.t, g=rec.g, g_broadcast=rec.g_broadcast, g_dot_cmd=rec.g_dot_cmd, g_dot_realised=rec.g_dot_realised,
+            energy=rec.energy, step_t=rec.step_t, margin=rec.margin, speed_max=rec.speed_max, positions=rec.positions,
+            robot_ids=rec.ids, q_final=self.q, present=self.present.copy(), rho=self.rho, bound=bound, abstraction=ab,
+            n_robots=self.q.shape[0], control_period=self.Tc, dt=self.h, integrator=integrator, faults=self.faults,
+            hold=self.holder.name, monitors=self.monitor_values, summaries=summaries, snapshot_t=rec.snapshot_t,
+            snapshots=rec.snapshots, stuck=self.stuck.copy())

@@ -1,0 +1,29 @@
+"""The benchmark scripts stay alive: quick runs of each, with their key figures checked."""
+
+import subprocess
+import sys
+
+import pytest
+
+from groupplan import bench
+
+
+def test_geodesic_bench_plan_error_is_rounding_and_the_naive_one_is_not():
+    """The plan's parametrisation contains the geodesic (error at IPOPT's tolerance for every K);
+    interpolating g linearly between the same knots converges like 1/K^2 (K = 1 vs 5: >= 20x)."""
+    rows = bench.bench_geodesic((1, 5), out=open("/dev/null", "w"))
+    for ab in ("covariance", "variance"):
+        mine = [r for r in rows if r["abstraction"] == ab]
+        assert max(r["plan_error"] for r in mine) <= 1e-8
+        assert mine[0]["linear_error"] / mine[1]["linear_error"] >= 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["law", "plan", "missions"])
+def test_bench_commands_run(which):
+    res = subprocess.run([sys.executable, "-m", "groupplan", "bench", which, "--quick"], capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert len(res.stdout.strip().splitlines()) >= 3
+    if which == "missions":
+        assert "paper_tunnel" in res.stdout and "True" in res.stdout  # tracked and every promise kept
