@@ -11,6 +11,8 @@ and in files), ``planner`` (the OCP on G), ``simulate`` (the closed loop), ``tra
 ``verify``, ``fullstate``, ``results``, ``plot``, ``cli``.
 """
 
+from . import export as export
+from . import missions as missions
 from . import plot as plot
 from .abstraction import BOUND_MODES as BOUND_MODES
 from .abstraction import Abstraction as Abstraction
@@ -31,6 +33,7 @@ from .behaviors import Gains as Gains
 from .behaviors import PiecewiseConstantField as PiecewiseConstantField
 from .behaviors import Stabilize as Stabilize
 from .behaviors import Track as Track
+from .controller import Controller as Controller
 from .control import decoupled_velocity as decoupled_velocity
 from .control import energy_rate as energy_rate
 from .control import group_velocity as group_velocity

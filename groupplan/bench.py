@@ -7,17 +7,13 @@ benchmark on a small size once (the tests use it to keep the scripts alive).
 """
 
 import argparse
-import pathlib
 import sys
 import time
 import warnings
 
 import numpy as np
 
-__all__ = ["median_time", "bench_law", "bench_plan", "bench_missions", "bench_geodesic", "main"]
-
-PROBLEMS = pathlib.Path(__file__).resolve().parent.parent / "problems"
-
+__all__ = ["median_time", "bench_law", "bench_plan", "bench_missions", "bench_geodesic", "bench_controller", "main"]
 
 def median_time(fn, *, repeats=7, min_time=0.05):
     """Median wall time of ``fn()`` in seconds over ``repeats`` batches of >= ``min_time`` each."""
@@ -109,7 +105,9 @@ def bench_missions(names=None, *, repeats=3, track=True, out=sys.stdout):
     from .problem import load_problem
     from .tracking import track as track_plan
 
-    paths = sorted(PROBLEMS.glob("*.toml")) if names is None else [PROBLEMS / f"{n}.toml" for n in names]
+    from . import missions
+
+    paths = [missions.path(n) for n in (missions.names() if names is None else names)]
     print(f"{'mission':<16} {'N':>7} {'abstr.':>6} {'energy':>11} {'first [s]':>9} {'(build':>7} {'solve)':>7} "
           f"{'re-solve [s]':>12} {'ratio':>6} {'realised/plan':>13} {'closest':>8} {'clearance':>9} {'passed':>6}",
           file=out)
@@ -205,6 +203,35 @@ def bench_geodesic(Ks=(1, 2, 5, 10, 20, 40), out=sys.stdout):
     return rows
 
 
+def bench_controller(sizes=(10, 100, 10_000), *, calls=2000, out=sys.stdout):
+    """``Controller.step`` (the group node and every robot's law, one call per control period):
+    median and 99th percentile in microseconds, and the rate that sustains."""
+    from . import missions
+    from .behaviors import Gains
+    from .controller import Controller
+    from .planner import plan as plan_mission
+
+    mission = missions.load("paper_tunnel")
+    plan = plan_mission(mission)
+    ctrl = Controller(plan, gains=Gains(2.0, 2.0, abstraction=mission.abstraction))
+    rng = np.random.default_rng(0)
+    print(f"{'N':>7} {'median [us]':>12} {'p99 [us]':>10} {'rate [kHz]':>11}", file=out)
+    rows = []
+    for n in sizes:
+        q = mission.q0 if n == mission.n_robots else rng.normal(size=(n, 2)) * 2 + mission.q0.mean(axis=0)
+        for _ in range(20):
+            ctrl.step(0.5, q)
+        samples = np.empty(calls)
+        for k in range(calls):
+            t0 = time.perf_counter()
+            ctrl.step(0.5 + 1e-4 * k, q)
+            samples[k] = time.perf_counter() - t0
+        med, p99 = float(np.median(samples)) * 1e6, float(np.percentile(samples, 99)) * 1e6
+        rows.append({"N": n, "median_us": med, "p99_us": p99})
+        print(f"{n:>7} {med:>12.1f} {p99:>10.1f} {1e3 / med:>11.2f}", file=out)
+    return rows
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="groupplan bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="which", required=True)
@@ -218,6 +245,8 @@ def main(argv=None):
     mi.add_argument("--repeats", type=int, default=3)
     mi.add_argument("names", nargs="*", help="missions (default: every problems/*.toml)")
     sub.add_parser("geodesic", help="free-space plans vs the closed-form geodesic, for growing K")
+    ct = sub.add_parser("controller", help="Controller.step at N = 10, 100, 10^4: median and p99")
+    ct.add_argument("--quick", action="store_true", help="200 calls instead of 2000")
     for p in (law, pl, mi):
         p.add_argument("--quick", action="store_true", help="small sizes, one repeat (a smoke run)")
     geo = sub.choices["geodesic"]
@@ -232,6 +261,8 @@ def main(argv=None):
         bench_plan((10, 20) if args.quick else tuple(args.sizes), repeats=1 if args.quick else args.repeats)
     elif args.which == "missions":
         bench_missions(args.names or (["paper_tunnel"] if args.quick else None), repeats=1 if args.quick else args.repeats)
+    elif args.which == "controller":
+        bench_controller(calls=200 if args.quick else 2000)
     else:
         bench_geodesic((1, 5) if args.quick else (1, 2, 5, 10, 20, 40))
     return 0

@@ -1,4 +1,4 @@
-"""The command line: ``groupplan plan | track | verify | show | bench`` (also ``python -m groupplan``).
+"""The command line: ``groupplan plan | track | verify | show | export | bench`` (also ``python -m groupplan``).
 
 Exit codes:
 
@@ -41,6 +41,19 @@ class _Reporter:
     def say(self, msg):
         if not self.quiet:
             print(msg, file=sys.stderr, flush=True)
+
+    def iterations(self, label):
+        """A one-line IPOPT progress report (every 10 iterations off a terminal)."""
+        def report(k, objective):
+            if self.quiet:
+                return
+            if self.tty:
+                print(f"\r{label}: IPOPT iteration {k}, energy per robot {objective:.6g}", end="", file=sys.stderr,
+                      flush=True)
+            elif k % 10 == 0:
+                print(f"{label}: IPOPT iteration {k}, energy per robot {objective:.6g}", file=sys.stderr, flush=True)
+
+        return report
 
     def fraction(self, label):
         def report(frac):
@@ -100,7 +113,8 @@ def write_figures(sim, plan, mission, out, *, animation=True, passed=True):
     fig = plot.snapshot_figure(sim, count=8, reference=plan, title=title, workspace=mission.workspace,
                                target=mission.target)
     write_atomic(out / "snapshots.png", lambda fh: fig.savefig(fh, format="png", dpi=120))
-    fig = plot.group_state_figure(sim, reference=plan, separation=mission.constraints.separation)
+    fig = plot.group_state_figure(sim, reference=plan, separation=mission.constraints.separation,
+                                  max_speed=mission.constraints.max_speed)
     write_atomic(out / "group_state.png", lambda fh: fig.savefig(fh, format="png", dpi=110))
     files = ["snapshots.png", "group_state.png"]
     if animation:
@@ -219,7 +233,7 @@ def cmd_plan(args, rep):
     out = prepare_folder(args.out)
     rep.say(f"planning {mission.name}: {mission.n_robots} robots, {mission.abstraction.name} abstraction, "
             f"K = {args.intervals or mission.solver.intervals}")
-    plan = plan_mission(mission, intervals=args.intervals)
+    plan = plan_mission(mission, intervals=args.intervals, progress=rep.iterations("planning"))
     summary = {"problem": mission.name, "plan": _plan_summary(plan), "files": ["plan.json"]}
     pair = summary["plan"]["closest_pair"]
     rep.say(f"plan {plan.status}: energy {plan.energy:.6g}, T = {plan.T:.4g}, build {plan.build_time:.2f} s, "
@@ -303,6 +317,49 @@ def cmd_show(args, rep):
     return EXIT_OK
 
 
+def _robot_list(spec, n):
+    """``0,3,5-9`` -> [0, 3, 5, 6, 7, 8, 9]."""
+    out = []
+    try:
+        for part in spec.split(","):
+            a, _, b = part.partition("-")
+            out.extend(range(int(a), int(b) + 1) if b else [int(a)])
+    except ValueError as exc:
+        raise InputError(f"--robots must be indices and ranges such as 0,3,5-9; got {spec!r}") from exc
+    if not out or min(out) < 0 or max(out) >= n:
+        raise InputError(f"--robots must be robot indices in [0, {n - 1}]; got {spec!r}")
+    return out
+
+
+def cmd_export(args, rep):
+    from . import export
+    from .results import read_plan
+
+    plan, mission = read_plan(args.plan_dir)
+    if mission is None:
+        raise InputError(f"{args.plan_dir}: the saved plan holds no mission to export the robots of")
+    robots = _robot_list(args.robots, mission.n_robots) if args.robots else None
+    out = pathlib.Path(args.out)
+    if args.format == "crazyswarm":
+        report = export.crazyswarm(plan, mission, out, robots=robots, z=args.z, yaw=args.yaw, smooth=args.smooth)
+    else:
+        path = export.knot_table(plan, mission, out / f"plan_knots.{'npz' if args.format == 'npz' else 'csv'}",
+                                 robots=robots)
+        report = {"files": [path.name], "max_velocity_jump": export.velocity_jumps(plan, mission.q0)[0]}
+    print(f"exported {len(report['files'])} file(s) to {out}/; largest velocity jump at a knot "
+          f"{report['max_velocity_jump']:.4g} m/s")
+    if args.smooth is not None:
+        print(f"smoothed over +-{args.smooth:g} s: deviation from the plan <= {report['max_deviation']:.4g} m, "
+              f"acceleration <= {report['max_acceleration']:.4g} m/s^2, clearance {report['min_clearance']:.4g} m, "
+              f"closest pair {report['closest_pair']:.4g} m (dense-grid check)")
+        sep = mission.constraints.separation or 0.0
+        if report["min_clearance"] < -mission.workspace.tolerance or report["closest_pair"] < sep:
+            raise _Broken(f"the smoothed trajectories break a promise the plan kept: clearance "
+                          f"{report['min_clearance']:.4g} m, closest pair {report['closest_pair']:.4g} m (separation "
+                          f"{sep:g} m): use a smaller --smooth")
+    return EXIT_OK
+
+
 def _tracking_options(p):
     g = p.add_argument_group("tracking")
     g.add_argument("--control-period", type=float, help="seconds between broadcasts (default: the problem's, else "
@@ -360,6 +417,18 @@ def build_parser():
     p.add_argument("--problem", help="problem file (default: the mission saved in plan.json)")
     p.add_argument("--no-animation", action="store_true")
     p.set_defaults(run=cmd_show)
+
+    p = sub.add_parser("export", parents=[common], help="every robot's planned trajectory, for a robot stack")
+    p.add_argument("plan_dir", help="a folder (or plan.json) written by 'groupplan plan'")
+    p.add_argument("--format", choices=["crazyswarm", "csv", "npz"], default="crazyswarm",
+                   help="Crazyswarm polynomial CSVs (one per robot), or the knots as one CSV / NPZ")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--robots", help="robot indices, e.g. 0,3,5-9 (default: all)")
+    p.add_argument("--z", type=float, default=1.0, help="constant altitude [m] (crazyswarm)")
+    p.add_argument("--yaw", type=float, default=0.0, help="constant yaw [rad] (crazyswarm)")
+    p.add_argument("--smooth", type=float, help="blend the velocity jumps at the knots over +-SMOOTH s (C2), "
+                                                "checked against the free space and the separation")
+    p.set_defaults(run=cmd_export)
 
     # listed for --help only: main() hands "bench ..." to groupplan.bench before parsing
     sub.add_parser("bench", help="benchmarks: law, plan, missions, geodesic (see 'groupplan bench --help')")

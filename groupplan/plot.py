@@ -116,7 +116,7 @@ def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells
     return fig
 
 
-def group_state_figure(result, reference=None, *, separation=None, figsize=(11, 7)):
+def group_state_figure(result, reference=None, *, separation=None, max_speed=None, figsize=(11, 7)):
     """g(t) against g_d(t), the energy spent, and the margins: containment (relative, on its own
     axis so that a margin sitting on zero is visible), free-space clearance and the closest pair."""
     from matplotlib.figure import Figure
@@ -139,8 +139,15 @@ def group_state_figure(result, reference=None, *, separation=None, figsize=(11, 
     ax2.set_title("spread [m^2] (dotted: plan)")
     ax.legend(fontsize=8)
     ax2.legend(fontsize=8)
-    axes[1, 0].plot(result.t, result.energy)
-    axes[1, 0].set_title("energy spent, integral sum |u_i|^2 dt [m^2/s]")
+    axes[1, 0].plot(result.t, result.energy, label="energy spent [m^2/s]")
+    axes[1, 0].set_title("energy spent, integral sum |u_i|^2 dt [m^2/s]; fastest robot [m/s]")
+    if result.speed.size:
+        axs = axes[1, 0].twinx()
+        axs.plot(result.step_t, result.speed, color="tab:green", lw=0.8, label="fastest robot [m/s]")
+        if max_speed is not None:
+            axs.axhline(max_speed, color="tab:green", ls="--", lw=0.8, label=f"speed limit {max_speed:g} m/s")
+        axs.set_ylabel("speed [m/s]")
+        axs.legend(fontsize=7, loc="lower right")
     ax3 = axes[1, 1]
     clearance = result.monitors.get("free space")
     if clearance is not None:

@@ -66,3 +66,31 @@ def test_readme_library_snippet_runs():
     namespace = {}
     exec(compile(blocks[0], "README.md", "exec"), namespace)  # noqa: S102 - the project's own README
     assert namespace["run"].passed and namespace["plan"].success
+
+
+def test_l_corridor_controller(tmp_path):
+    """The planning-code-to-robots example: built from numpy arrays, re-planned without a rebuild,
+    flown at 100 Hz with 1 cm measurement noise (on target to 2 mm, inside the free space; the
+    separation, tight in the plan, dips by at most 2 mm under the noise), and its Crazyswarm files
+    read back to the plan within 1e-9 m by numpy's polynomial evaluator."""
+    from numpy.polynomial import polynomial
+
+    import groupplan as gp
+
+    ex = load("l_corridor_controller")
+    n = ex.run(tmp_path)
+    assert n["builds"] == 1 and not n["replan_rebuilt"]
+    assert n["final_mean_error"] <= 2e-3 and n["min_clearance"] > 0
+    assert n["closest_pair"] >= 0.3 - 2e-3 and n["closest_planned"] >= 0.3 - 1e-9
+    assert n["step_median_us"] < 1000  # >= 1 kHz
+    mission = ex.l_mission()
+    plan = gp.plan(mission)
+    times = np.linspace(0, plan.T, 37)
+    expected = plan.robot_positions(times)
+    for i, path in enumerate(sorted(n["files"])):
+        rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        starts = np.concatenate([[0.0], np.cumsum(rows[:, 0])])
+        for t, want in zip(times, expected[:, i]):
+            j = min(int(np.searchsorted(starts, t, side="right") - 1), len(rows) - 1)
+            got = [polynomial.polyval(t - starts[j], rows[j, 1 + 8 * a:9 + 8 * a]) for a in (0, 1)]
+            assert np.abs(np.array(got) - want).max() <= 1e-9

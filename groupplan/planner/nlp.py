@@ -119,15 +119,20 @@ class NLP:
         """Rows ``expr == 0``, tagged (write ``a - b`` for ``a == b``; b may be a parameter)."""
         self._rows(expr, family, where, True)
 
-    def compile(self, objective, ipopt_options):
-        """Build the IPOPT solver once; returns a :class:`Compiled`."""
+    def compile(self, objective, ipopt_options, *, progress=False):
+        """Build the IPOPT solver once; returns a :class:`Compiled`. With ``progress`` an
+        iteration callback is attached, whose reporting function can be set per solve."""
         ca = self.ca
         t0 = time.perf_counter()
         X = ca.vertcat(*self._x)
         P = ca.vertcat(*self._p) if self._p else ca.SX(0, 1)
         G = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
-        solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": objective, "g": G},
-                           {"print_time": False, "ipopt": ipopt_options})
+        options = {"print_time": False, "ipopt": ipopt_options}
+        callback = None
+        if progress:
+            callback = _Progress(self.nx, self.ng, self.np)
+            options["iteration_callback"] = callback
+        solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": objective, "g": G}, options)
         lbg = np.zeros(self.ng)
         ubg = np.full(self.ng, np.inf)
         for tag in self.tags:
@@ -136,7 +141,57 @@ class NLP:
         return Compiled(nlp=self, solver=solver, X=X, P=P, G=G, objective=objective, lbg=lbg, ubg=ubg,
                         lbx=np.concatenate(self.lbx) if self.lbx else np.zeros(0),
                         ubx=np.concatenate(self.ubx) if self.ubx else np.zeros(0),
-                        build_time=time.perf_counter() - t0)
+                        build_time=time.perf_counter() - t0, callback=callback)
+
+
+def _progress_class():
+    import casadi as ca
+
+    class Progress(ca.Callback):
+        """IPOPT's iteration callback: counts iterations and hands (iteration, objective) to a
+        reporting function (set per solve; None: silent)."""
+
+        def __init__(self, nx, ng, np_):
+            ca.Callback.__init__(self)
+            self.nx, self.ng, self.np_ = nx, ng, np_
+            self.report, self.count = None, 0
+            self.construct("groupplan_progress", {})
+
+        def get_n_in(self):
+            return ca.nlpsol_n_out()
+
+        def get_n_out(self):
+            return 1
+
+        def get_name_in(self, i):
+            return ca.nlpsol_out(i)
+
+        def get_name_out(self, i):
+            return "ret"
+
+        def get_sparsity_in(self, i):
+            name = ca.nlpsol_out(i)
+            if name == "f":
+                return ca.Sparsity.scalar()
+            if name in ("x", "lam_x"):
+                return ca.Sparsity.dense(self.nx)
+            if name in ("g", "lam_g"):
+                return ca.Sparsity.dense(self.ng)
+            if name == "lam_p":
+                return ca.Sparsity.dense(self.np_)
+            return ca.Sparsity(0, 0)
+
+        def eval(self, arg):
+            self.count += 1
+            if self.report is not None:
+                self.report(self.count, float(arg[ca.nlpsol_out().index("f")]))
+            return [0]
+
+    return Progress
+
+
+def _Progress(nx, ng, np_):
+    return _progress_class()(nx, ng, np_)
 
 
 @dataclass
@@ -167,6 +222,7 @@ class Compiled:
     lbx: np.ndarray
     ubx: np.ndarray
     build_time: float
+    callback: object = None
 
     def pack_params(self, values):
         """Flat parameter vector from ``{name: value}`` (every block required)."""
@@ -186,7 +242,11 @@ class Compiled:
             x0[block.start:block.stop] = block.flat(value)
         return np.clip(x0, self.lbx, self.ubx)
 
-    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, options=None):
+    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, progress=None):
+        """Solve from x0 with parameters p (and multipliers, for a warm start); ``progress`` is
+        called as ``progress(iteration, objective)`` if the program was compiled with progress."""
+        if self.callback is not None:
+            self.callback.report, self.callback.count = progress, 0
         args = dict(x0=x0, p=p, lbg=self.lbg, ubg=self.ubg, lbx=self.lbx, ubx=self.ubx)
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0

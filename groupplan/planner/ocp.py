@@ -162,7 +162,8 @@ class GroupOCP:
                              f"obstacles", key="solver.intervals")
 
     # ------------------------------------------------------------------ public
-    def solve(self, *, start=None, target=None, T=None, warm_start=None, verbose=None, raise_on_failure=True):
+    def solve(self, *, start=None, target=None, T=None, warm_start=None, verbose=None, raise_on_failure=True,
+              progress=None):
         """Plan (or re-plan) the mission.
 
         Parameters
@@ -181,11 +182,14 @@ class GroupOCP:
         raise_on_failure : bool
             Raise :class:`InfeasibleProblemError` / :class:`IterationLimitError` /
             :class:`SolverError` when there is no plan (default); otherwise return it with its status.
+        progress : callable ``(iteration, objective) -> None``, optional
+            Called after every IPOPT iteration (the objective is the energy per robot).
 
         Returns
         -------
         Plan
         """
+        self._progress = progress
         mission = self._variant(start, target, T)
         t_start = time.perf_counter()
         st = Start.of(mission, mission.q0)
@@ -313,7 +317,7 @@ class GroupOCP:
         options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,
                    "constr_viol_tol": 0.1 * self.safety, "print_level": 5 if loud else 0, "sb": "yes",
                    "warm_start_init_point": "yes", "mu_init": 1e-5, **mission.solver.ipopt}
-        self._compiled = nlp.compile(objective, options)
+        self._compiled = nlp.compile(objective, options, progress=True)
         self.builds += 1
 
     def _margin(self, k):
@@ -561,7 +565,7 @@ class GroupOCP:
         lam = dict(lam_g0=self._last.lam_g, lam_x0=self._last.lam_x) if use_previous else {}
         solve_time, rounds, iterations, certified = 0.0, 0, 0, None
         while True:
-            sol = self._compiled.solve(x0, self._compiled.pack_params(params), **lam)
+            sol = self._compiled.solve(x0, self._compiled.pack_params(params), progress=self._progress, **lam)
             solve_time += sol.solve_time
             iterations += sol.iterations
             rounds += 1
@@ -679,7 +683,7 @@ def _spread_values(spread):
     return np.array([float(S)])
 
 
-def plan(mission, *, intervals=None, warm_start=None, verbose=None, raise_on_failure=True):
+def plan(mission, *, intervals=None, warm_start=None, verbose=None, raise_on_failure=True, progress=None):
     """Solve the mission's optimal-control problem on G (a :class:`GroupOCP`, built and solved once).
 
     Parameters
@@ -695,6 +699,8 @@ def plan(mission, *, intervals=None, warm_start=None, verbose=None, raise_on_fai
     raise_on_failure : bool, keyword-only
         Raise :class:`InfeasibleProblemError` / :class:`IterationLimitError` / :class:`SolverError`
         when there is no plan (default); otherwise return the Plan with its status.
+    progress : callable ``(iteration, objective) -> None``, optional, keyword-only
+        Called after every IPOPT iteration.
 
     Returns
     -------
@@ -706,4 +712,4 @@ def plan(mission, *, intervals=None, warm_start=None, verbose=None, raise_on_fai
     if warm_start not in (None, "geodesic") and not isinstance(warm_start, Plan):
         raise InputError(f"warm_start must be 'geodesic' or a Plan; got {warm_start!r}")
     return GroupOCP(mission, intervals=intervals).solve(warm_start=warm_start, verbose=verbose,
-                                                        raise_on_failure=raise_on_failure)
+                                                        raise_on_failure=raise_on_failure, progress=progress)

@@ -55,6 +55,8 @@ class SimulationResult:
         Robots still present (reporting) at the end.
     stuck : (N,) bool ndarray
         Robots that ignored commands (a fault).
+    speed : (S + 1,) ndarray
+        The fastest robot's speed at each integration step.
     abstraction, rho, bound, n_robots, control_period, dt, integrator, hold, faults
         The settings the run used.
     """
@@ -86,6 +88,7 @@ class SimulationResult:
     snapshot_t: np.ndarray = field(default_factory=lambda: np.zeros(0))
     snapshots: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2), np.float32))
     stuck: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    speed: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def energy_total(self):

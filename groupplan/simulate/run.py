@@ -80,6 +80,7 @@ class Recorder:
         self.energy = np.zeros(n_per + 1)
         self.step_t = np.arange(n_per * n_sub + 1) * h
         self.margin = np.empty(n_per * n_sub + 1)
+        self.speed = np.zeros(n_per * n_sub + 1)  # the fastest robot's speed at each step
         self.ids = ids
         self.positions = np.empty((n_per + 1, ids.size, d))
         self.speed_max = np.zeros(n_robots)
@@ -260,6 +261,7 @@ class ClosedLoop:
             self._watch(s, tau, qa, mu, Sigma)
             q_next, e = motion.advance(self.q if all_move else self.q[moving], tau, h)
             self.energy += e
+            rec.speed[s] = float(motion.speed.max()) if motion.speed.size else 0.0
             if all_move:
                 np.maximum(rec.speed_max, motion.speed, out=rec.speed_max)
                 self.q = q_next
@@ -275,6 +277,8 @@ class ClosedLoop:
         qa, mu, Sigma, _ = self.node.measure(t_end, self.q, self.present, "at the final time")
         rec.control(self.n_per, ab.pack(mu, Sigma), self.q)
         self._watch(self.n_per * self.n_sub, t_end, qa, mu, Sigma)
+        if rec.speed.size > 1:
+            rec.speed[-1] = rec.speed[-2]  # the last instant has no step after it: show the last speed
         summaries = {m.name: m.summary() for m in (self.containment, *self.monitors)}
         return SimulationResult(
             t=rec.t, g=rec.g, g_broadcast=rec.g_broadcast, g_dot_cmd=rec.g_dot_cmd, g_dot_realised=rec.g_dot_realised,
@@ -282,4 +286,4 @@ class ClosedLoop:
             robot_ids=rec.ids, q_final=self.q, present=self.present.copy(), rho=self.rho, bound=bound, abstraction=ab,
             n_robots=self.q.shape[0], control_period=self.Tc, dt=self.h, integrator=integrator, faults=self.faults,
             hold=self.holder.name, monitors=self.monitor_values, summaries=summaries, snapshot_t=rec.snapshot_t,
-            snapshots=rec.snapshots, stuck=self.stuck.copy())
+            snapshots=rec.snapshots, stuck=self.stuck.copy(), speed=rec.speed)

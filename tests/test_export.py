@@ -1,0 +1,110 @@
+"""Trajectories out: Crazyswarm CSVs read back by an independent polynomial evaluator, the knot
+table, smoothing with its own checks, and the command line."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from numpy.polynomial import polynomial
+
+import groupplan as gp
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def tunnel():
+    mission = gp.missions.load("paper_tunnel")
+    return mission, gp.plan(mission)
+
+
+def read_crazyswarm(path):
+    """An independent reader: the header's columns, then numpy's polyval per segment."""
+    header = path.read_text().splitlines()[0].split(",")
+    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    col = {name: i for i, name in enumerate(header)}
+    starts = np.concatenate([[0.0], np.cumsum(rows[:, col["Duration"]])])
+
+    def position(t):
+        j = min(int(np.searchsorted(starts, t, side="right") - 1), len(rows) - 1)
+        tau = t - starts[j]
+        return np.array([polynomial.polyval(tau, rows[j, [col[f"{a}^{k}"] for k in range(8)]]) for a in "xyz"])
+
+    return header, rows, position
+
+
+def test_crazyswarm_files_read_back_to_the_plan(tunnel, tmp_path):
+    """Every robot's file, evaluated by numpy's polyval at 200 random times, gives the plan's
+    robot_positions to 1e-9 m (the coefficients are written with 17 digits), at the chosen z."""
+    mission, plan = tunnel
+    report = gp.export.crazyswarm(plan, mission, tmp_path, z=1.5)
+    assert report["files"] == [f"robot_{i:03d}.csv" for i in range(10)]
+    times = np.random.default_rng(0).uniform(0, plan.T, 200)
+    expected = plan.robot_positions(times)
+    for i, name in enumerate(report["files"]):
+        header, rows, position = read_crazyswarm(tmp_path / name)
+        assert header == gp.export.CRAZYSWARM_HEADER.split(",") and header[0] == "Duration" and len(header) == 33
+        assert rows.shape == (plan.K, 33) and np.isclose(rows[:, 0].sum(), plan.T, rtol=1e-12)
+        got = np.array([position(t) for t in times])
+        assert np.abs(got[:, :2] - expected[:, i]).max() <= 1e-9
+        assert np.all(got[:, 2] == 1.5)
+
+
+def test_a_subset_of_robots_and_the_knot_table(tunnel, tmp_path):
+    mission, plan = tunnel
+    report = gp.export.crazyswarm(plan, mission, tmp_path / "cs", robots=[7, 2])
+    assert report["files"] == ["robot_002.csv", "robot_007.csv"]
+    path = gp.export.knot_table(plan, mission, tmp_path / "knots.csv", robots=[2, 7])
+    table = np.loadtxt(path, delimiter=",", skiprows=2)
+    assert table.shape == ((plan.K + 1) * 2, 6)
+    knots = plan.knot_positions()
+    assert np.allclose(table[table[:, 1] == 7][:, 2:4], knots[:, 7], rtol=0, atol=1e-12)
+    # the velocity column is the segment's: position(t_k) + h v = position(t_{k+1})
+    rows7 = table[table[:, 1] == 7]
+    assert np.allclose(rows7[:-1, 2:4] + np.diff(rows7[:, 0])[:, None] * rows7[:-1, 4:6], rows7[1:, 2:4], atol=1e-12)
+    npz = gp.export.knot_table(plan, mission, tmp_path / "knots.npz")
+    with np.load(npz) as z:
+        assert z["position"].shape == (plan.K + 1, 10, 2)
+    with pytest.raises(gp.InputError, match=r"robots must be robot indices in \[0, 9\]"):
+        gp.export.crazyswarm(plan, mission, tmp_path / "x", robots=[12])
+
+
+def test_smoothing_is_c2_close_to_the_plan_and_checked(tunnel, tmp_path):
+    """Blends of half-width d at the knots: position and velocity continuous at every segment
+    boundary (evaluated from the written coefficients), the deviation from the plan within the
+    closed-form (5/32) |dv| d, and the report's dense-grid clearance and closest pair."""
+    mission, plan = tunnel
+    d = 0.01
+    report = gp.export.crazyswarm(plan, mission, tmp_path, smooth=d)
+    jump = report["max_velocity_jump"]
+    assert report["max_deviation"] <= 5 / 32 * jump * d * (1 + 1e-9)
+    assert report["max_acceleration"] == pytest.approx(15 / 16 * jump / d)
+    _, rows, _ = read_crazyswarm(tmp_path / "robot_004.csv")
+    for a in (1, 9):  # x and y blocks
+        c = rows[:, a:a + 8]
+        ends = np.array([polynomial.polyval(h, ci) for h, ci in zip(rows[:, 0], c)])
+        vel_ends = np.array([polynomial.polyval(h, polynomial.polyder(ci)) for h, ci in zip(rows[:, 0], c)])
+        assert np.allclose(ends[:-1], c[1:, 0], atol=1e-9)
+        assert np.allclose(vel_ends[:-1], c[1:, 1], atol=1e-7)
+    assert report["min_clearance"] > 0 and report["closest_pair"] >= mission.constraints.separation * 0.99
+    with pytest.raises(gp.InputError, match="smooth must be a blend half-width"):
+        gp.export.crazyswarm(plan, mission, tmp_path, smooth=1.0)
+
+
+def test_export_command(tmp_path):
+    out = tmp_path / "planned"
+    res = subprocess.run([sys.executable, "-m", "groupplan", "plan", ROOT / "problems" / "paper_tunnel.toml", "--out",
+                          out, "--no-track", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    res = subprocess.run([sys.executable, "-m", "groupplan", "export", out, "--out", tmp_path / "cs", "--robots",
+                          "0,3-4"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert sorted(p.name for p in (tmp_path / "cs").iterdir()) == ["robot_000.csv", "robot_003.csv", "robot_004.csv"]
+    assert "largest velocity jump" in res.stdout
+    res = subprocess.run([sys.executable, "-m", "groupplan", "export", out, "--out", tmp_path / "x", "--robots",
+                          "0,a"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "--robots must be indices" in res.stderr
+    assert json.loads((out / "plan.json").read_text())["mission"]["robot_radius"] == 0.1
