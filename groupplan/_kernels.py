@@ -2,7 +2,7 @@
 
 import numpy as np
 
-__all__ = ["affine_rows", "row_mean"]
+__all__ = ["affine_rows", "row_mean", "row_norms2", "cross_moments"]
 
 
 def _pair_block(A):
@@ -48,3 +48,28 @@ def row_mean(x):
         m = x.view(np.complex128).reshape(n).sum() / n
         return np.array([m.real, m.imag])
     return x.mean(axis=0)
+
+
+def row_norms2(x):
+    """Squared norm of every row of an (N, d) array, without a strided reduction over the short
+    trailing axis: for d = 2 through a complex view, else a square and a matrix-vector product."""
+    n, d = x.shape
+    if d == 2 and x.flags.c_contiguous and x.dtype == np.float64:
+        z = x.view(np.complex128).reshape(n)
+        out = z.real * z.real
+        out += z.imag * z.imag
+        return out
+    return np.square(x) @ np.ones(d)
+
+
+def cross_moments(x, y):
+    """``x^T y`` (d, d) for two (N, d) arrays; for d = 2 from two complex dot products (one fast
+    pass each) instead of a (2, N) by (N, 2) matrix product."""
+    n, d = x.shape
+    if d == 2 and x.flags.c_contiguous and y.flags.c_contiguous and x.dtype == y.dtype == np.float64:
+        z, w = x.view(np.complex128).reshape(n), y.view(np.complex128).reshape(n)
+        a, b = np.vdot(z, w), np.dot(z, w)  # sum conj(z) w and sum z w
+        xa, yb = 0.5 * (a.real + b.real), 0.5 * (a.real - b.real)
+        xb, ya = 0.5 * (a.imag + b.imag), 0.5 * (b.imag - a.imag)
+        return np.array([[xa, xb], [ya, yb]])
+    return x.T @ y

@@ -14,10 +14,12 @@ applies it to the robots and checks it against a QP.
 import math
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import as_positions, as_vector, check_choice, check_finite_positions
 from .abstraction import (
     LAW_METHODS,
+    Abstraction,
     GroupState,
     as_abstraction,
     lyapunov_gain,
@@ -42,7 +44,8 @@ __all__ = [
 ]
 
 
-def law_gain(g, g_dot, d, abstraction, *, method="auto"):
+def law_gain(g: ArrayLike, g_dot: ArrayLike, d: int, abstraction: "Abstraction | str", *,
+             method: str = "auto") -> tuple:
     """Broadcast quantities of the decoupled law: ``(mu, mu_dot, A)``.
 
     Every robot computes ``u_i = mu_dot + A (q_i - mu)`` from these and its own ``q_i``.
@@ -73,7 +76,8 @@ def apply_law(q, mu, mu_dot, A, out=None):
     return affine_rows(q, A, mu_dot - mu @ A, out)
 
 
-def decoupled_velocity(q, g_dot, abstraction="covariance", *, g=None, method="auto"):
+def decoupled_velocity(q: ArrayLike, g_dot: ArrayLike, abstraction: "Abstraction | str" = "covariance", *,
+                       g: ArrayLike | None = None, method: str = "auto") -> np.ndarray:
     """Minimum-norm robot velocities realising ``g_dot``, eq. (13) / (34), vectorised.
 
     Parameters
@@ -107,7 +111,8 @@ def decoupled_velocity(q, g_dot, abstraction="covariance", *, g=None, method="au
     return apply_law(q, *law_gain(g, g_dot, q.shape[1], ab, method=method))
 
 
-def robot_velocity(q_i, g, g_dot, abstraction="covariance", *, method="auto"):
+def robot_velocity(q_i: ArrayLike, g: ArrayLike, g_dot: ArrayLike, abstraction: "Abstraction | str" = "covariance", *,
+                   method: str = "auto") -> np.ndarray:
     """The law as robot i runs it: from its own position and the broadcast ``(g, g_dot)`` only.
 
     Parameters
@@ -128,7 +133,7 @@ def robot_velocity(q_i, g, g_dot, abstraction="covariance", *, method="auto"):
     return mu_dot + A @ (q_i.astype(float) - mu)
 
 
-def group_velocity(q, u, abstraction="covariance"):
+def group_velocity(q: ArrayLike, u: ArrayLike, abstraction: "Abstraction | str" = "covariance") -> np.ndarray:
     """Realised group velocity ``dphi(q) u`` from robot velocities, without forming dphi."""
     q = as_positions(q)
     ab = as_abstraction(abstraction, q.shape[1])
@@ -140,7 +145,7 @@ def group_velocity(q, u, abstraction="covariance"):
     return ab.realised_velocity(dev, u)
 
 
-def energy_rate(g, g_dot, n_robots, d, abstraction):
+def energy_rate(g: ArrayLike, g_dot: ArrayLike, n_robots: int, d: int, abstraction: "Abstraction | str") -> float:
     """Total robot power ``sum_i |u_i|^2`` of the decoupled law, from (g, g_dot) alone.
 
     ``N (|mu_dot|^2 + trace(A Sigma A))`` (covariance; the Bures-Wasserstein metric) or
@@ -151,7 +156,7 @@ def energy_rate(g, g_dot, n_robots, d, abstraction):
     return as_abstraction(abstraction, d).energy_rate(g, g_dot, int(n_robots))
 
 
-def robot_energy(gs, g_dot):
+def robot_energy(gs: GroupState, g_dot: ArrayLike) -> float:
     """Sum over robots of ``|u_i|^2`` for the decoupled law realising ``g_dot`` at ``gs``.
 
     Parameters
@@ -181,7 +186,8 @@ def _osqp_polish_option():
     return {"polishing": True} if major >= 1 else {"polish": True}
 
 
-def qp_velocity(q, g_dot, abstraction="covariance", *, solver="OSQP", tol=1e-10, return_info=False):
+def qp_velocity(q: ArrayLike, g_dot: ArrayLike, abstraction: "Abstraction | str" = "covariance", *, solver: str = "OSQP",
+                tol: float = 1e-10, return_info: bool = False):
     """Minimum-norm velocities from the QP ``min sum |u_i|^2  s.t.  dphi(q) u = g_dot``.
 
     An independent check of :func:`decoupled_velocity`, solved with cvxpy. OSQP's default

@@ -54,7 +54,7 @@ def _build(mission, K, T, schedule, pairs, constrained):
     Q = [ca.DM(q0.T)] + [X[:, (k - 1) * N:k * N] for k in range(1, K + 1)]
     h = T / K
     energy = sum(ca.sumsqr(Q[k + 1] - Q[k]) for k in range(K)) / h
-    ab, r = mission.abstraction, mission.robot_radius
+    r = mission.robot_radius
 
     def moments_equal(k, state, label):
         P = Q[k]

@@ -13,6 +13,7 @@ scale about the moving mean.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validate import as_positive
 from .abstraction import as_abstraction
@@ -32,7 +33,7 @@ def transport_map(S0, S1):
     return as_abstraction("covariance", S0.shape[0]).transport_map(S0, np.asarray(S1, dtype=float))
 
 
-def wasserstein2_squared(g0, g1, d, abstraction):
+def wasserstein2_squared(g0: ArrayLike, g1: ArrayLike, d: int, abstraction) -> float:
     """Squared 2-Wasserstein distance between the group states' Gaussians (W2^2).
 
     For the variance abstraction, ``|mu1 - mu0|^2 + (sqrt(sigma1) - sqrt(sigma0))^2``: the
@@ -44,7 +45,7 @@ def wasserstein2_squared(g0, g1, d, abstraction):
     return float(np.sum((mu1 - mu0) ** 2)) + ab.spread_distance2(S0, S1)
 
 
-def geodesic_energy(g0, g1, T, n_robots, d, abstraction):
+def geodesic_energy(g0: ArrayLike, g1: ArrayLike, T: float, n_robots: int, d: int, abstraction) -> float:
     """Minimum total robot energy ``N W2^2 / T`` of any motion from g0 to g1 in time T."""
     return n_robots * wasserstein2_squared(g0, g1, d, abstraction) / as_positive(T, "T")
 

@@ -73,7 +73,7 @@ def _read_text(path):
                                f"the problem file as UTF-8") from exc
 
 
-def load_problem(path):
+def load_problem(path: "str | os.PathLike") -> Mission:
     """Read, validate and build a :class:`~groupplan.Mission` from a TOML mission file.
 
     Raises
@@ -231,7 +231,7 @@ def mission_from_document(data):
         description=data.get("description", ""), robots_spec=None if "positions" in rob else dict(rob))
 
 
-def problem_from_dict(data, *, source="<dict>"):
+def problem_from_dict(data: dict, *, source: str = "<dict>") -> Mission:
     """Validate a parsed problem (the dict a TOML file gives; numpy arrays are accepted) and build
     a :class:`~groupplan.Mission`.
 

@@ -386,7 +386,8 @@ def _open_space(mission):
 
 
 # ----------------------------------------------------------------------------- the entry point
-def verify(mission, plan, run=None, *, samples=8, full_state=True, qp_tolerance=1e-6, progress=None):
+def verify(mission: Mission, plan: Plan, run=None, *, samples: int = 8, full_state: bool = True,
+           qp_tolerance: float = 1e-6, progress=None) -> VerificationReport:
     """Verify a plan against its mission, the closed-form law, its optimality, and a tracked run.
 
     Parameters

@@ -1,7 +1,6 @@
 """The command line as a user runs it: outputs written whole, honest exit codes, one-line errors."""
 
 import json
-import os
 import pathlib
 import shutil
 import subprocess

@@ -7,6 +7,7 @@ compares names again.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import as_positions, check_choice
 from ..errors import InputError
@@ -43,7 +44,7 @@ BOUND_MODES = ("paper", "worst_case", "invariant")
 _BY_NAME = {"covariance": Covariance, "variance": Variance}
 
 
-def as_abstraction(abstraction, d=None):
+def as_abstraction(abstraction: "Abstraction | str", d: int | None = None) -> Abstraction:
     """An :class:`Abstraction` from an instance or a name.
 
     Parameters
@@ -60,7 +61,7 @@ def as_abstraction(abstraction, d=None):
     return _BY_NAME[abstraction](2 if d is None else d)
 
 
-def group_state(q, abstraction="covariance", *, check=True):
+def group_state(q: ArrayLike, abstraction: "Abstraction | str" = "covariance", *, check: bool = True) -> GroupState:
     """Group state g = phi(q): mean and covariance of the robot positions.
 
     Parameters
@@ -83,7 +84,7 @@ def group_state(q, abstraction="covariance", *, check=True):
     return as_abstraction(abstraction, q.shape[1]).group_state(q, check=check)
 
 
-def jacobian(q, abstraction="covariance"):
+def jacobian(q: ArrayLike, abstraction: "Abstraction | str" = "covariance") -> np.ndarray:
     """Tangent map dphi(q), eq. (12) and its d = 3 analogue, (n, N*d).
 
     Rows in group-vector order; columns ``x1, y1[, z1], x2, y2, ...``.
@@ -92,18 +93,18 @@ def jacobian(q, abstraction="covariance"):
     return as_abstraction(abstraction, q.shape[1]).jacobian(q)
 
 
-def vector_size(d, abstraction):
+def vector_size(d: int, abstraction: "Abstraction | str") -> int:
     """Length n of the group vector: d + d(d+1)/2 (covariance) or d + 1 (variance)."""
     return as_abstraction(abstraction, d).size
 
 
-def pack(mu, Sigma, abstraction):
+def pack(mu: ArrayLike, Sigma: ArrayLike, abstraction: "Abstraction | str") -> np.ndarray:
     """Group vector ``g`` from ``mu`` (d,) and ``Sigma`` (d, d) in the package's row order."""
     mu = np.asarray(mu, dtype=float)
     return as_abstraction(abstraction, mu.size).pack(mu, Sigma)
 
 
-def unpack(g, d, abstraction):
+def unpack(g: ArrayLike, d: int, abstraction: "Abstraction | str") -> tuple:
     """Split a group vector into ``(mu, S)``: S is Sigma (d, d) or sigma (a float)."""
     ab = as_abstraction(abstraction, d)
     from .._validate import as_vector
@@ -111,13 +112,13 @@ def unpack(g, d, abstraction):
     return ab.unpack(as_vector(g, ab.size, "g"))
 
 
-def mahalanobis(q, mu, Sigma):
+def mahalanobis(q: ArrayLike, mu: ArrayLike, Sigma: ArrayLike) -> np.ndarray:
     """Squared normalised distances ``m_i = d_i^T Sigma^{-1} d_i``, (N,)."""
     q = as_positions(q)
     return Covariance(q.shape[1]).normalised_spread(q, np.asarray(mu, float), np.asarray(Sigma, float))
 
 
-def containment_rho(q, abstraction="covariance", mode="invariant"):
+def containment_rho(q: ArrayLike, abstraction: "Abstraction | str" = "covariance", mode: str = "invariant") -> float:
     """Scale rho of the ellipse or circle that holds every robot (docs/design.md sec. 5).
 
     Every robot lies in ``{mu + d : d^T Sigma^{-1} d <= rho}`` (covariance abstraction) or in the
@@ -151,7 +152,7 @@ def containment_rho(q, abstraction="covariance", mode="invariant"):
     return float(ab.normalised_spread(q, mu, Sigma).max())
 
 
-def containment_margin(q, rho, abstraction="covariance"):
+def containment_margin(q: ArrayLike, rho: float, abstraction: "Abstraction | str" = "covariance") -> float:
     """Relative margin ``1 - sqrt(max_i m_i / rho)`` of the worst robot inside the set.
 
     Positive when every robot is strictly inside the ellipse (circle) of scale ``rho`` about the

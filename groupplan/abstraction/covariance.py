@@ -164,19 +164,20 @@ class Covariance(Abstraction):
         return J.reshape(self.size, n_rob * d) / n_rob
 
     def realised_velocity(self, dev, u):
-        M = dev.T @ u / dev.shape[0]
-        return self.pack(u.mean(axis=0), M + M.T)
+        from .._kernels import cross_moments, row_mean
+
+        M = cross_moments(np.ascontiguousarray(dev), np.ascontiguousarray(u)) / dev.shape[0]
+        return self.pack(row_mean(u), M + M.T)
 
     def normalised_spread(self, q, mu, Sigma):
-        dev = np.asarray(q, dtype=float) - mu
-        if self.dim == 2:  # closed-form inverse: m = (s3 x^2 - 2 s2 x y + s1 y^2) / det
-            (s1, s2), (_, s3) = Sigma.tolist()
-            det = s1 * s3 - s2 * s2
-            x, y = dev[:, 0], dev[:, 1]
-            return (s3 * x * x - 2.0 * s2 * x * y + s1 * y * y) / det
-        L = np.linalg.cholesky(Sigma)
-        z = np.linalg.solve(L, dev.T)
-        return np.einsum("ij,ij->j", z, z)
+        from .._kernels import affine_rows, row_norms2
+
+        # whiten the deviations, w_i = L^{-1} (q_i - mu) with Sigma = L L^T: m_i = |w_i|^2. One fast
+        # paired-row pass for w and one matrix-vector product for the squared norms
+        L_inv = np.linalg.inv(np.linalg.cholesky(Sigma))
+        q = np.ascontiguousarray(q, dtype=float)
+        w = affine_rows(q, L_inv.T, -(mu @ L_inv.T))
+        return row_norms2(w)
 
     def gain(self, mu, S, g_dot, *, method="auto"):
         check_choice(method, LAW_METHODS, "method")

@@ -62,11 +62,15 @@ class Variance(Abstraction):
         return J.reshape(self.size, n_rob * d) / n_rob
 
     def realised_velocity(self, dev, u):
-        return np.concatenate([u.mean(axis=0), [2.0 * float(np.einsum("ij,ij->", dev, u)) / dev.shape[0]]])
+        from .._kernels import row_mean
+
+        return np.concatenate([row_mean(u), [2.0 * float(np.dot(dev.ravel(), u.ravel())) / dev.shape[0]]])
 
     def normalised_spread(self, q, mu, Sigma):
-        dev = np.asarray(q, dtype=float) - mu
-        return np.einsum("ij,ij->i", dev, dev) / np.trace(Sigma)
+        from .._kernels import affine_rows, row_norms2
+
+        q = np.ascontiguousarray(q, dtype=float)
+        return row_norms2(affine_rows(q, np.eye(self.dim), -mu)) / np.trace(Sigma)
 
     def gain(self, mu, S, g_dot, *, method="auto"):
         check_choice(method, LAW_METHODS, "method")

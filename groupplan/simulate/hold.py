@@ -55,19 +55,23 @@ class VelocityHold:
 
 class _HeldVelocity:
     def __init__(self, u):
+        from .._kernels import row_norms2
+
         self.u = u
-        self.speed = np.sqrt(np.einsum("ij,ij->i", u, u))
-        self.power = float(self.speed @ self.speed)
+        self.speed2 = row_norms2(u)  # squared speeds: the square root is taken only of the maximum
+        self.power = float(self.speed2.sum())
+        self.top = float(np.sqrt(self.speed2.max())) if self.speed2.size else 0.0
 
     def velocities(self, q_moving, tau):
         return self.u
 
     def advance(self, q_moving, tau, h, out=None):
-        """Positions after h, and the energy spent."""
+        """Positions after h, and the energy spent; ``self.moved`` is the farthest any robot went."""
         if out is None:
             out = np.empty_like(q_moving)
         np.multiply(self.u, h, out=out)
         out += q_moving
+        self.moved = h * self.top
         return out, h * self.power
 
 
@@ -93,7 +97,7 @@ class GroupHold:
 class _Integrated:
     def __init__(self, gain_at, integrator, abstraction):
         self.gain_at, self.integrator, self.abstraction = gain_at, integrator, abstraction
-        self.speed = None
+        self.speed2, self.top = None, 0.0
 
     def velocities(self, q_moving, tau):
         A, c = self.gain_at(tau)
@@ -108,10 +112,15 @@ class _Integrated:
             energy = h * sum(w * _power(P, r, mean, scatter, n) for w, P, r in stages)
         else:
             energy = 0.0
+        from .._kernels import row_norms2
+
         _, A0, c0 = stages[0]
-        v = affine_rows(q_moving, A0, c0)
-        self.speed = np.sqrt(np.einsum("ij,ij->i", v, v))
-        return affine_rows(q_moving, M, b, out), energy
+        self.speed2 = row_norms2(affine_rows(q_moving, A0, c0))
+        self.top = float(np.sqrt(self.speed2.max())) if self.speed2.size else 0.0
+        q_next = affine_rows(q_moving, M, b, out)
+        # how far the farthest robot went (not speed x h: the velocity changes within the step)
+        self.moved = float(np.sqrt(row_norms2(q_next - q_moving).max())) if n else 0.0
+        return q_next, energy
 
 
 HOLDS = {"velocity": VelocityHold, "group": GroupHold}

@@ -21,6 +21,10 @@ class Monitor:
         self.worst, self.t_worst, self.where = np.inf, np.nan, ""
         self.values = []
 
+    def moved(self, displacement):
+        """Told after every integration step how far the farthest-moving robot went (a monitor
+        may use it to avoid recomputing what cannot have changed)."""
+
     def _note(self, t, value, where=""):
         self.values.append(value)
         if value < self.worst:
@@ -53,8 +57,8 @@ class Containment(Monitor):
         m = self.abstraction.normalised_spread(q, mu, Sigma)
         worst = int(np.argmax(m))
         value = 1.0 - np.sqrt(m[worst] / self.rho)
-        bad = m > self.rho * (1 - 2 * self.limit)
-        if bad.any():
+        if m[worst] > self.rho * (1 - 2 * self.limit):  # only then find who is outside
+            bad = m > self.rho * (1 - 2 * self.limit)
             self.outside[ids[bad] if ids is not None else bad] = True
         self._note(t, value, f"robot {int(ids[worst]) if ids is not None else worst}")
         return value
@@ -62,7 +66,15 @@ class Containment(Monitor):
 
 class Clearance(Monitor):
     """Every robot's clearance from the free space's boundary (exact distances); robots ever
-    outside. The promise is broken below ``-tolerance`` (1e-9 of the workspace's size)."""
+    outside. The promise is broken below ``-tolerance`` (1e-9 of the workspace's size).
+
+    Incremental and exact where it matters: a robot's clearance changes by at most how far it
+    moved (the distance to a boundary is 1-Lipschitz), so after an exact evaluation every robot's
+    value minus the farthest any robot has moved since is a lower bound. Each step only the robots
+    whose bound is within ``band`` of the boundary (2 % of the workspace's size) are evaluated
+    again; everyone is re-evaluated once the accumulated displacement reaches half the band. The
+    worst value is therefore exact whenever it is below the band (and a lower bound above it).
+    """
 
     name = "free space"
 
@@ -71,13 +83,28 @@ class Clearance(Monitor):
         self.workspace, self.radius = workspace, float(robot_radius)
         self.limit = -workspace.tolerance
         self.outside = np.zeros(n_robots, bool)
+        self.band = 0.02 * workspace.extent
+        self._exact, self._since = None, 0.0
 
     @property
     def count(self):
         return int(self.outside.sum())
 
+    def moved(self, displacement):
+        self._since += float(displacement)
+
     def __call__(self, t, q, ids):
-        c = self.workspace.clearance(q, self.radius)
+        fresh = ids is not None or self._exact is None or self._exact.size != q.shape[0] or \
+            self._since >= 0.5 * self.band
+        if fresh:
+            c = self.workspace.clearance(q, self.radius)
+            if ids is None:
+                self._exact, self._since = c.copy(), 0.0
+        else:
+            c = self._exact - self._since
+            near = np.flatnonzero(c < self.band)
+            if near.size:
+                c[near] = self.workspace.clearance(q[near], self.radius)
         worst = int(np.argmin(c))
         bad = c < self.limit
         if bad.any():

@@ -11,7 +11,10 @@ Nothing is hidden: a NaN, a blow-up or a degenerate Sigma during the run stops i
 :class:`SimulationError` that names the time and the cause; a degenerate *start* is bad input.
 """
 
+import time
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import as_positions, as_positive, check_choice
 from ..abstraction import BOUND_MODES, LAW_METHODS, as_abstraction, containment_rho
@@ -83,7 +86,7 @@ class Recorder:
         self.speed = np.zeros(n_per * n_sub + 1)  # the fastest robot's speed at each step
         self.ids = ids
         self.positions = np.empty((n_per + 1, ids.size, d))
-        self.speed_max = np.zeros(n_robots)
+        self.speed2_max = np.zeros(n_robots)
         self.snapshot_t = np.asarray(snapshot_t, dtype=float)
         self.snapshots = np.full((self.snapshot_t.size, n_robots, d), np.nan, dtype=np.float32)
         self._snap_step = np.round(self.snapshot_t / h).astype(int)
@@ -111,9 +114,9 @@ def _recorded(record, n_rob):
     return ids
 
 
-def simulate(q0, behavior, t_final, *, control_period=0.01, dt=None, integrator="rk4", faults=None,
-             bound="invariant", record=None, method="auto", progress=None, monitors=(), hold="group",
-             snapshots=0):
+def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float = 0.01, dt: float | None = None,
+             integrator: str = "rk4", faults: Faults | None = None, bound: str = "invariant", record=None,
+             method: str = "auto", progress=None, monitors=(), hold: str = "group", snapshots: int = 0) -> SimulationResult:
     """Run N robots in closed loop under a group behaviour.
 
     Parameters
@@ -224,13 +227,19 @@ class ClosedLoop:
         self.energy = 0.0
         self.rho = rho
         self._every = np.arange(n_rob)
+        #: Seconds spent in each part of the loop: node, law, integrator, monitors, recorder.
+        self.timers = {}
 
     def _watch(self, s, tau, qa, mu, Sigma):
+        t0 = time.perf_counter()
         idx = None if qa.shape[0] == self.q.shape[0] else self._every[self.present]
         self.rec.margin[s] = self.containment.measure(tau, qa, idx, mu, Sigma)
         for m in self.monitors:
             self.monitor_values[m.name][s] = m(tau, qa, idx)
+        self._time("monitors", t0)
+        t0 = time.perf_counter()
         self.rec.step(s, self.q)
+        self._time("recorder", t0)
 
     def _faults_at(self, t):
         while self.drop_k < len(self.drops) and self.drops[self.drop_k][0] <= t + 1e-12 * self.Tc:
@@ -246,29 +255,48 @@ class ClosedLoop:
         self._faults_at(t)
         moving = self.present & ~self.stuck_now
         all_move = moving.all()
+        t0 = time.perf_counter()
         qa, mu, Sigma, dev = node.measure(t, self.q, self.present, "at the group node")
-        rec.control(k, ab.pack(mu, Sigma), self.q)
         t_b, g_b, cmd_b = node.broadcast(t, ab.pack(mu, Sigma))
+        self._time("node", t0)
+        t0 = time.perf_counter()
+        rec.control(k, ab.pack(mu, Sigma), self.q)
         rec.g_broadcast[k], rec.g_dot_cmd[k] = g_b, cmd_b
+        self._time("recorder", t0)
+        t0 = time.perf_counter()
         motion = self.holder.prepare(t, t_b, g_b, cmd_b, self.q if all_move else self.q[moving])
-        u = np.zeros_like(self.q)
-        u[moving] = motion.velocities(self.q if all_move else self.q[moving], t)
-        rec.g_dot_realised[k] = ab.realised_velocity(dev, u[self.present])
+        if all_move:  # every robot present and moving: no masks, no copies
+            u = motion.velocities(self.q, t)
+        else:
+            u = np.zeros_like(self.q)
+            u[moving] = motion.velocities(self.q[moving], t)
+            u = u[self.present]
+        rec.g_dot_realised[k] = ab.realised_velocity(dev, u)
+        self._time("law", t0)
         for j in range(self.n_sub):
             s, tau = k * self.n_sub + j, t + j * h
             if j:
+                t0 = time.perf_counter()
                 qa, mu, Sigma, _ = node.measure(tau, self.q, self.present, "during the control period")
+                self._time("node", t0)
             self._watch(s, tau, qa, mu, Sigma)
+            t0 = time.perf_counter()
             q_next, e = motion.advance(self.q if all_move else self.q[moving], tau, h)
             self.energy += e
-            rec.speed[s] = float(motion.speed.max()) if motion.speed.size else 0.0
-            if all_move:
-                np.maximum(rec.speed_max, motion.speed, out=rec.speed_max)
+            rec.speed[s] = motion.top
+            for m in self.monitors:
+                m.moved(motion.moved)
+            if all_move:  # squared speeds until the end (one square root instead of one a step)
+                np.maximum(rec.speed2_max, motion.speed2, out=rec.speed2_max)
                 self.q = q_next
             else:
-                rec.speed_max[moving] = np.maximum(rec.speed_max[moving], motion.speed)
+                rec.speed2_max[moving] = np.maximum(rec.speed2_max[moving], motion.speed2)
                 self.q[moving] = q_next
+            self._time("integrator", t0)
         rec.energy[k + 1] = self.energy
+
+    def _time(self, part, t0):
+        self.timers[part] = self.timers.get(part, 0.0) + time.perf_counter() - t0
 
     def result(self, bound, integrator):
         """The final measurement and the :class:`SimulationResult`."""
@@ -282,7 +310,8 @@ class ClosedLoop:
         summaries = {m.name: m.summary() for m in (self.containment, *self.monitors)}
         return SimulationResult(
             t=rec.t, g=rec.g, g_broadcast=rec.g_broadcast, g_dot_cmd=rec.g_dot_cmd, g_dot_realised=rec.g_dot_realised,
-            energy=rec.energy, step_t=rec.step_t, margin=rec.margin, speed_max=rec.speed_max, positions=rec.positions,
+            energy=rec.energy, step_t=rec.step_t, margin=rec.margin, speed_max=np.sqrt(rec.speed2_max),
+            positions=rec.positions,
             robot_ids=rec.ids, q_final=self.q, present=self.present.copy(), rho=self.rho, bound=bound, abstraction=ab,
             n_robots=self.q.shape[0], control_period=self.Tc, dt=self.h, integrator=integrator, faults=self.faults,
             hold=self.holder.name, monitors=self.monitor_values, summaries=summaries, snapshot_t=rec.snapshot_t,
