@@ -4,7 +4,6 @@ that used to be refused or misreported."""
 
 import functools
 import pathlib
-import warnings
 
 import numpy as np
 import pytest
@@ -333,6 +332,24 @@ def test_targets_that_cannot_be_reached_are_named_before_solving():
     disc["workspace"] = {**base["workspace"], "discs": [{"center": [16.0, 0.3], "radius": 0.5}]}
     with pytest.raises(gp.InfeasibleProblemError, match=r"target: .*cannot be clear of workspace\.discs\[0\]"):
         gp.plan(gp.problem_from_dict(disc))
+
+
+def test_an_obstacle_inside_the_start_formation_is_named_before_solving():
+    """The plan keeps a line between the group and each obstacle from t = 0 (sec. 3.3's
+    separating-line constraint), so a disc inside the robots' hull (a robot stuck inside the
+    formation, in a re-plan) is infeasible by construction: refused at once, naming the disc
+    (IPOPT needed 0.33 s on paper_tunnel, 10.6 s on s_bend, to report a local infeasibility)."""
+    mission = gp.missions.load("paper_tunnel")
+    ws = mission.workspace
+    rock = gp.Disc([5.1, 5.7], 0.3, name="rock")  # the robots' mean; robot 0 is 0.71 m away
+    blocked = mission.replace(workspace=gp.Workspace(bounds=ws.bounds, corridor=ws.cells, discs=[rock]))
+    with pytest.raises(gp.InfeasibleProblemError, match=r"obstacles constraint at t = 0: rock meets the robots' "
+                                                        r"convex hull \(0\.4 too close"):
+        gp.GroupOCP(blocked).solve()
+    # the same disc beside the formation (clear of the hull by 0.5 m) is planned around
+    beside = gp.Disc([0.0, 3.0], 0.3, name="rock")
+    assert gp.plan(mission.replace(workspace=gp.Workspace(bounds=ws.bounds, corridor=ws.cells,
+                                                          discs=[beside]))).success
 
 
 def test_equalities_and_the_speed_margin_are_reported():

@@ -163,7 +163,7 @@ class GroupOCP:
 
     # ------------------------------------------------------------------ public
     def solve(self, *, start=None, target=None, T=None, warm_start=None, verbose=None, raise_on_failure=True,
-              progress=None):
+              progress=None, schedule=None):
         """Plan (or re-plan) the mission.
 
         Parameters
@@ -184,6 +184,10 @@ class GroupOCP:
             :class:`SolverError` when there is no plan (default); otherwise return it with its status.
         progress : callable ``(iteration, objective) -> None``, optional
             Called after every IPOPT iteration (the objective is the energy per robot).
+        schedule : (K,) sequence of int, optional
+            The corridor cell of every interval (default: shared among the cells by path length);
+            a re-plan keeps the rest of an earlier plan's schedule, so that, unperturbed, it
+            reproduces the rest of that plan (Bellman's principle).
 
         Returns
         -------
@@ -196,8 +200,14 @@ class GroupOCP:
         enclosure = self._enclosure(mission, st)
         precheck.check_pairs(mission, st)
         first = precheck.start_cell(mission, st, enclosure)
+        precheck.start_clear(mission, st, enclosure)
         fits = precheck.check_states(mission, st, enclosure)
         cell_of, mu_w = self._schedule(mission, st, first, fits)
+        if schedule is not None:
+            fixed = np.asarray(schedule, dtype=int)
+            if fixed.shape != (self.K,) or fixed.min() < 0 or fixed.max() >= len(mission.workspace.free_cells):
+                raise InputError(f"schedule must give a cell index for each of the {self.K} intervals; got {schedule!r}")
+            cell_of = fixed
         slots = self._pair_slots(mission, st)
         key = (tuple(cell_of.tolist()), enclosure.name, enclosure.slots, slots, mission.T is None,
                self._state_kinds(mission))
@@ -334,8 +344,6 @@ class GroupOCP:
 
     def _obstacles(self, mission):
         """A separating line per (obstacle, interval): the group on one side at both knots."""
-        import casadi as ca
-
         if not self.obstacles:
             return
         self.theta = self.nlp.var("theta", len(self.obstacles), self.K)
@@ -683,7 +691,8 @@ def _spread_values(spread):
     return np.array([float(S)])
 
 
-def plan(mission, *, intervals=None, warm_start=None, verbose=None, raise_on_failure=True, progress=None):
+def plan(mission: Mission, *, intervals: int | None = None, warm_start=None, verbose: bool | None = None,
+         raise_on_failure: bool = True, progress=None) -> Plan:
     """Solve the mission's optimal-control problem on G (a :class:`GroupOCP`, built and solved once).
 
     Parameters

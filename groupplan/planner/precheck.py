@@ -147,6 +147,25 @@ def start_cell(mission, start, enclosure):
     raise InfeasibleProblemError(f"containment at t = 0: {what} leaves {cells[i].name} by {excess[i]:.4g}; {advice}")
 
 
+def start_clear(mission, start, enclosure):
+    """Every obstacle clear of the start set: the plan keeps a line between the group's set (the
+    hull, or the enclosing ellipse) and each obstacle from t = 0, so an obstacle that already meets
+    it (a robot stuck inside the formation, say) makes the mission infeasible. Raises naming it."""
+    ws, r = mission.workspace, mission.robot_radius
+    if not ws.obstacles:
+        return
+    pts = enclosure.numeric_points(start.mu0, np.eye(2), start)
+    excess = {o.name: r - convex_gap(pts, o) for o in ws.obstacles}
+    name = max(excess, key=excess.get)
+    if excess[name] > ws.tolerance:
+        what = ("the robots' convex hull" if enclosure.name == "hull" else
+                f"the initial enclosing {mission.abstraction.enclosing_set_name()} (bound {enclosure.name!r}, "
+                f"rho = {start.rho:.4g})")
+        raise InfeasibleProblemError(
+            f"obstacles constraint at t = 0: {name} meets {what} ({excess[name]:.4g} too close, robot radius "
+            f"{r:g} included): no line separates them, as the plan needs; start the robots on one side of it")
+
+
 def check_pairs(mission, start):
     """Separation and grouping at t = 0, the inscribed radius of every cell, and (variance
     abstraction) whether the formation scaled down to the separation still fits every cell."""
