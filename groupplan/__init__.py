@@ -11,6 +11,7 @@ and in files), ``planner`` (the OCP on G), ``simulate`` (the closed loop), ``tra
 ``verify``, ``fullstate``, ``results``, ``plot``, ``cli``.
 """
 
+from . import campaign as campaign
 from . import export as export
 from . import missions as missions
 from . import plot as plot
@@ -52,6 +53,9 @@ from .errors import ProblemFileError as ProblemFileError
 from .errors import SavedResultError as SavedResultError
 from .errors import SimulationError as SimulationError
 from .errors import SolverError as SolverError
+from .execution import Detection as Detection
+from .execution import ExecutionResult as ExecutionResult
+from .execution import execute as execute
 from .fullstate import full_state_optimum as full_state_optimum
 from .geodesic import Geodesic as Geodesic
 from .geodesic import geodesic_energy as geodesic_energy

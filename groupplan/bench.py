@@ -232,6 +232,148 @@ def bench_controller(sizes=(10, 100, 10_000), *, calls=2000, out=sys.stdout):
     return rows
 
 
+def _disc_mission(n, seed=2026):
+    """swarm_100k's corridor with n robots from the same seeded uniform disc."""
+    from . import missions
+
+    base = missions.load("swarm_100k")
+    rng = np.random.default_rng(seed)
+    r, th = 3.0 * np.sqrt(rng.uniform(0, 1, n)), rng.uniform(0, 2 * np.pi, n)
+    return base.replace(robots=np.column_stack([r * np.cos(th), r * np.sin(th)]), name=f"swarm, N = {n}")
+
+
+def bench_large(n=1_000_000, *, seconds=2.0, control_period=0.01, end_to_end=True, out=sys.stdout):
+    """Large swarms: ``groupplan plan swarm_100k.toml`` end to end, and one closed-loop step at
+    N = 10^6 with its monitors (containment, free-space clearance) against a numpy copy of the
+    positions, with the breakdown per part of the loop and the peak memory of the run."""
+    import subprocess
+    import tempfile
+    import tracemalloc
+
+    from .behaviors import Gains, Track
+    from .planner import plan as plan_mission
+    from .simulate import Clearance
+    from .simulate.hold import hold_of
+    from .simulate.integrators import integrator_of
+    from .simulate.run import ClosedLoop
+
+    rows = {}
+    if end_to_end:
+        from . import missions
+
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            res = subprocess.run([sys.executable, "-m", "groupplan", "plan", str(missions.path("swarm_100k")), "--out",
+                                  tmp, "--no-animation", "--quiet"], capture_output=True, text=True)
+            rows["swarm_100k_end_to_end_s"] = time.perf_counter() - t0
+        print(f"groupplan plan swarm_100k.toml --no-animation (plan, track, verify, figures): "
+              f"{rows['swarm_100k_end_to_end_s']:.1f} s (exit {res.returncode})", file=out)
+    mission = _disc_mission(n)
+    plan = plan_mission(mission)
+    ab = mission.abstraction
+    steps = int(round(seconds / control_period))
+
+    def loop():
+        return ClosedLoop(mission.q0.copy(), Track(plan, Gains(2.0, 2.0, abstraction=ab)), ab,
+                          hold_of("velocity", ab, integrator_of("rk4"), "auto"), control_period, 1, steps,
+                          faults=__import__("groupplan").Faults(), stuck=np.zeros(n, bool), drops=[], rho=plan.rho or 1.0,
+                          record=np.linspace(0, n - 1, 1000).astype(int), snapshots=0,
+                          monitors=[Clearance(mission.workspace, mission.robot_radius, n)])
+
+    run = loop()
+    t0 = time.perf_counter()
+    for k in range(steps):
+        run.period(k)
+    per_step = (time.perf_counter() - t0) / steps
+    buf = np.empty_like(mission.q0)
+    t_copy = median_time(lambda: np.copyto(buf, mission.q0))
+    print(f"\nN = {n}: {steps} closed-loop steps (control period {control_period:g} s, velocity hold, monitors: "
+          f"containment and free-space clearance)", file=out)
+    print(f"  numpy copy of the positions   {t_copy * 1e3:8.3f} ms", file=out)
+    print(f"  one closed-loop step          {per_step * 1e3:8.3f} ms   {per_step / t_copy:6.1f}x copy (mean of "
+          f"{steps})", file=out)
+    for part in ("node", "law", "integrator", "monitors", "recorder"):
+        share = run.timers.get(part, 0.0) / steps
+        print(f"    {part:<12}                {share * 1e3:8.3f} ms   {share / t_copy:6.1f}x copy", file=out)
+    tracemalloc.start()
+    run = loop()
+    base = tracemalloc.get_traced_memory()[0]
+    tracemalloc.reset_peak()
+    for k in range(min(steps, 50)):
+        run.period(k)
+    peak = tracemalloc.get_traced_memory()[1] - base
+    tracemalloc.stop()
+    print(f"  peak memory of the run (numpy allocations, tracemalloc): {peak / 2**20:.0f} MiB = "
+          f"{peak / mission.q0.nbytes:.1f}x the positions array ({mission.q0.nbytes / 2**20:.0f} MiB)", file=out)
+    rows.update(copy_s=t_copy, step_s=per_step, step_over_copy=per_step / t_copy,
+                breakdown={k: v / steps for k, v in run.timers.items()}, peak_over_positions=peak / mission.q0.nbytes)
+    return rows
+
+
+FAULT_MODELS = {"stuck 20 %": {"stuck": 0.2}, "lost 30 %": {"lost": 0.3},
+                "noise 0.02 + delay 3": {"noise": 0.02, "delay": 3},
+                "all three": {"stuck": 0.2, "lost": 0.3, "noise": 0.02, "delay": 3},
+                "stuck 20 %, 3-period": {"stuck": 0.2}}
+#: Control periods of mismatch before a robot is declared stuck, per fault model (default 1):
+#: the last model measures what a slower detection costs.
+DETECT_PERIODS = {"stuck 20 %, 3-period": 3}
+#: Seconds between scheduled re-plans in the fault campaign, per mission (about 8 re-plans a run).
+REPLAN_EVERY = {"paper_tunnel": 0.25, "s_bend": 1.0, "obstacle_field": 0.5}
+#: Extra separation the re-planning runs plan with (m): paper_tunnel's target leaves its closest
+#: pair only 0.034 m above the separation (eq. 34 fixes the final formation), so it gets 0.03.
+BUFFER = {"paper_tunnel": 0.03, "s_bend": 0.05, "obstacle_field": 0.05}
+
+
+def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=30, scheduler=None, workers=2,
+                 buffer=0.05, out=sys.stdout):
+    """The fault campaign on Dask: for every mission and fault model, ``runs`` seeded runs tracked
+    open-loop and executed with re-planning and fault detection (planning with ``buffer`` m more
+    separation and robot diameter), side by side."""
+    from . import campaign
+
+    jobs = []
+    for name in missions:
+        for model, faults in FAULT_MODELS.items():
+            for seed in range(runs):
+                for replan in (None, REPLAN_EVERY.get(name, 0.5)):
+                    if replan is None and model in DETECT_PERIODS:
+                        continue  # detection is part of re-planning: open loop is the first row's
+                    jobs.append(campaign.Run(name, seed=seed, faults=faults, replan=replan,
+                                             buffer=BUFFER.get(name, buffer) if replan else 0.0,
+                                             detect_periods=DETECT_PERIODS.get(model, 1),
+                                             label=f"{model} | {'re-plan' if replan else 'open loop'}"))
+    t0 = time.perf_counter()
+    rows = campaign.run_all(jobs, scheduler=scheduler, workers=workers)
+    wall = time.perf_counter() - t0
+    print(f"{len(rows)} runs in {wall:.0f} s on {'the cluster at ' + scheduler if scheduler else f'{workers} local workers'}",
+          file=out)
+    print(f"{'mission':<15} {'faults':<22} {'mode':<10} {'runs':>4} {'reached':>8} {'safe':>6} {'energy/plan':>11} "
+          f"{'held':>5} {'missed':>6} {'re-plan med [s]':>15} {'p99 [s]':>8}", file=out)
+    summary = []
+    for name in missions:
+        for model in FAULT_MODELS:
+            for mode in ("open loop", "re-plan"):
+                sel = [r for r in rows if r.get("mission", name) == name and r["label"] == f"{model} | {mode}"]
+                if not sel:
+                    continue
+                ok = [r for r in sel if r.get("status") != "error"]  # an error (bad input) is neither
+                reached = sum(bool(r.get("reached", r.get("target_error", 1.0) <= 1e-3)) for r in ok) / len(sel)
+                safe = sum(bool(r.get("safe", "free space" not in r.get("broken", "") and
+                                           "separation" not in r.get("broken", ""))) for r in ok) / len(sel)
+                ratio = np.nanmedian([r.get("energy_ratio", np.nan) for r in sel])
+                held = sum(r.get("status") == "held" for r in sel)
+                missed = sum(r.get("missed_deadlines", 0) for r in sel)
+                times = [r.get("replan_median_s", np.nan) for r in sel if np.isfinite(r.get("replan_median_s", np.nan))]
+                tails = [r.get("replan_p99_s", np.nan) for r in sel if np.isfinite(r.get("replan_p99_s", np.nan))]
+                med = float(np.median(times)) if times else np.nan
+                p99 = float(np.max(tails)) if tails else np.nan
+                summary.append(dict(mission=name, faults=model, mode=mode, runs=len(sel), reached=reached, safe=safe,
+                                    energy_ratio=ratio, held=held, missed=missed, replan_median_s=med, replan_p99_s=p99))
+                print(f"{name:<15} {model:<22} {mode:<10} {len(sel):>4} {100 * reached:>7.0f}% {100 * safe:>5.0f}% "
+                      f"{ratio:>11.3f} {held:>5} {missed:>6} {med:>15.3f} {p99:>8.3f}", file=out)
+    return rows, summary
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog="groupplan bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="which", required=True)
@@ -245,6 +387,15 @@ def main(argv=None):
     mi.add_argument("--repeats", type=int, default=3)
     mi.add_argument("names", nargs="*", help="missions (default: every problems/*.toml)")
     sub.add_parser("geodesic", help="free-space plans vs the closed-form geodesic, for growing K")
+    fa = sub.add_parser("faults", help="the fault campaign on Dask: open loop vs re-planning, per fault model")
+    fa.add_argument("--runs", type=int, default=30)
+    fa.add_argument("--missions", nargs="+", default=["paper_tunnel", "s_bend", "obstacle_field"])
+    fa.add_argument("--scheduler", help="address of a dask.distributed scheduler (default: a LocalCluster)")
+    fa.add_argument("--workers", type=int, default=2)
+    fa.add_argument("--csv", help="also write every run's row to this CSV")
+    fa.add_argument("--quick", action="store_true", help="paper_tunnel, 2 runs per model")
+    lg = sub.add_parser("large", help="swarm_100k end to end; one closed-loop step at N = 10^6 vs a copy; memory")
+    lg.add_argument("--quick", action="store_true", help="N = 10^5, no end-to-end run")
     ct = sub.add_parser("controller", help="Controller.step at N = 10, 100, 10^4: median and p99")
     ct.add_argument("--quick", action="store_true", help="200 calls instead of 2000")
     for p in (law, pl, mi):
@@ -261,6 +412,15 @@ def main(argv=None):
         bench_plan((10, 20) if args.quick else tuple(args.sizes), repeats=1 if args.quick else args.repeats)
     elif args.which == "missions":
         bench_missions(args.names or (["paper_tunnel"] if args.quick else None), repeats=1 if args.quick else args.repeats)
+    elif args.which == "faults":
+        from . import campaign
+
+        rows, _ = bench_faults(["paper_tunnel"] if args.quick else args.missions, runs=2 if args.quick else args.runs,
+                               scheduler=args.scheduler, workers=args.workers)
+        if args.csv:
+            campaign.write_csv(rows, args.csv)
+    elif args.which == "large":
+        bench_large(100_000 if args.quick else 1_000_000, seconds=0.5 if args.quick else 2.0, end_to_end=not args.quick)
     elif args.which == "controller":
         bench_controller(calls=200 if args.quick else 2000)
     else:

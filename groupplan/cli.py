@@ -152,7 +152,8 @@ def _faults(args, n_robots):
             raise InputError(f"--{name.replace('_', '-')} must be a finite non-negative number; got {value}")
     if args.delay < 0:
         raise InputError(f"--delay must be a whole number of control periods >= 0; got {args.delay}")
-    return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, dropouts=dropouts, seed=args.seed)
+    return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, stuck_at=args.stuck_at, dropouts=dropouts,
+                  seed=args.seed)
 
 
 def _track(mission, plan, args, rep):
@@ -261,11 +262,48 @@ def _saved_plan(args, mission):
     return plan, saved
 
 
+def cmd_execute(args, rep, mission):
+    """``track --replan``: the closed loop with fault detection and receding-horizon re-planning."""
+    from .execution import Detection, execute
+    from .results import prepare_folder, write_summary
+
+    out = prepare_folder(args.out)
+    rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
+    result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
+                     control_period=args.control_period, buffer=args.buffer,
+                     detection=Detection(periods=args.detect_periods))
+    for t, robot, kind in result.detections:
+        rep.say(f"  t = {t:.4g} s: robot {robot} declared {kind}")
+    for r in result.replans[1:]:
+        rep.say(f"  t = {r['t']:.4g} s: re-plan ({r['reason']}, {r['n']} robots) {r['status']} in {r['seconds']:.3f} s"
+                f"{' MISSED its deadline' if r['missed'] else ''}")
+    if result.rejected_broadcasts:
+        rep.say(f"  {result.rejected_broadcasts} broadcasts outside G (noise) ignored by the robots")
+    row = result.summary_row()
+    summary = {"problem": mission.name, "execute": {**row, "detections": [list(d) for d in result.detections],
+                                                     "replans": result.replans,
+                                                     "promises": {p.name: p.to_dict() for p in result.promises}},
+               "files": []}
+    write_summary(out, summary)
+    if args.json:
+        import json
+
+        print(json.dumps(summary, default=float))
+    if result.broken:
+        raise _Broken(f"{len(result.broken)} promise(s) broken; first: {result.broken[0].line()}")
+    print(f"executed {mission.name}: every promise kept; {row['replans']} re-plans (median {row['replan_median_s']:.3f} s)")
+    return EXIT_OK
+
+
 def cmd_track(args, rep):
     from .problem import load_problem
     from .results import prepare_folder, write_plan
 
     mission = load_problem(args.problem)
+    if args.replan is not None:
+        return cmd_execute(args, rep, mission)
+    if not args.plan:
+        raise InputError("track needs --plan DIR (a saved plan), or --replan SECONDS to plan and re-plan as it goes")
     plan, _ = _saved_plan(args, mission)
     out = prepare_folder(args.out)
     run = _track(mission, plan, args, rep)
@@ -371,6 +409,7 @@ def _tracking_options(p):
     g.add_argument("--noise", type=float, default=0.0, help="std of noise on the broadcast g")
     g.add_argument("--delay", type=int, default=0, help="broadcast delay in control periods")
     g.add_argument("--stuck", type=float, default=0.0, help="fraction of robots that ignore commands")
+    g.add_argument("--stuck-at", dest="stuck_at", type=float, default=0.0, help="when they start to (s)")
     g.add_argument("--dropout", action="append", metavar="TIME:FRACTION",
                    help="a fraction of the robots stops reporting at TIME (repeatable)")
     g.add_argument("--integrator", choices=["rk4", "euler"], default="rk4", help="the robots' integrator (group hold)")
@@ -399,7 +438,15 @@ def build_parser():
 
     p = sub.add_parser("track", parents=[common], help="track a saved plan with other settings (faults, gains, period)")
     p.add_argument("problem")
-    p.add_argument("--plan", required=True, help="plan.json (or the folder holding it)")
+    p.add_argument("--plan", help="plan.json (or the folder holding it)")
+    p.add_argument("--replan", type=float, metavar="SECONDS",
+                   help="plan, then re-plan every SECONDS from the measured group, dropping lost robots and avoiding "
+                        "stuck ones (no --plan needed)")
+    p.add_argument("--buffer", type=float, default=0.0, metavar="M",
+                   help="with --replan: plan with M metres more separation and robot diameter (room for noise)")
+    p.add_argument("--detect-periods", dest="detect_periods", type=int, default=1, metavar="N",
+                   help="with --replan: control periods of velocity mismatch before a robot is declared stuck "
+                        "(default 1)")
     p.add_argument("--out", required=True)
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-animation", action="store_true")

@@ -62,8 +62,22 @@ def _num(x):
     return float(x) if math.isfinite(x) else None
 
 
+class KeepsPromises:
+    """A run's outcome judged by its ``promises``: it passed when every one was kept."""
+
+    promises: list
+
+    @property
+    def passed(self):
+        return all(p.kept for p in self.promises)
+
+    @property
+    def broken(self):
+        return [p for p in self.promises if not p.kept]
+
+
 @dataclass
-class TrackResult:
+class TrackResult(KeepsPromises):
     """Outcome of :func:`track`.
 
     Attributes
@@ -107,14 +121,6 @@ class TrackResult:
     promises: list = field(default_factory=list)
 
     @property
-    def passed(self):
-        return all(p.kept for p in self.promises)
-
-    @property
-    def broken(self):
-        return [p for p in self.promises if not p.kept]
-
-    @property
     def snapshot_t(self):
         return self.simulation.snapshot_t
 
@@ -153,8 +159,9 @@ def _knots_on_instants(plan, Tc):
     return bool(np.abs(steps - np.round(steps)).max() <= 1e-6)
 
 
-def track(mission, plan, *, control_period=None, dt=None, gains=None, faults=None, integrator="rk4",
-          hold="velocity", record=None, snapshots=11, progress=None):
+def track(mission: Mission, plan: Plan, *, control_period: float | None = None, dt: float | None = None,
+          gains: Gains | None = None, faults: Faults | None = None, integrator: str = "rk4", hold: str = "velocity",
+          record=None, snapshots: int = 11, progress=None) -> TrackResult:
     """Track ``plan`` with the mission's robots under the decoupled law, checking its promises.
 
     Parameters

@@ -1,0 +1,439 @@
+"""Closed-loop missions under faults: re-plan from the measured group, drop failed robots, treat
+stuck ones as obstacles (receding horizon).
+
+``gp.execute(mission, replan_every=0.5, faults=gp.Faults(...))`` plans the mission, then runs the
+robots period by period. The group node counts the robots it can trust:
+
+* a robot that stops reporting is declared **lost** at once;
+* a robot whose measured velocity (its displacement over a period) differs from the velocity
+  the law commanded it by more than ``Detection.threshold`` for ``Detection.periods`` consecutive
+  periods is declared **stuck**, and becomes a static disc obstacle (its radius plus
+  ``Detection.margin``) for every later plan.
+
+Both leave the group: its moments, its hull and its separation pairs are recomputed from the
+robots still counted. At every re-planning instant (a knot of the first plan, every
+``replan_every`` seconds, and at the first knot after a detection) the node re-solves the rest of
+the mission (remaining time, same target, the waypoints still ahead, every constraint, the new
+obstacles) from the measured state, warm from the previous plan, and broadcasts the new plan;
+between re-plans the robots track it with the decoupled law and the feedback of eq. 24-27. A
+re-plan slower than the re-planning period misses its deadline: the old plan stays in force and
+the miss is counted, as it stays when a scheduled re-plan fails. From a declaration until a
+re-plan for the new group is in force, the group is **paused** (commanded to stand still): the old
+plan would drive the robots behind a stuck robot into it, and after a loss its feedback would
+force the counted robots' moments onto those planned for the whole group. The robots still move while the node watches
+(``Detection.periods`` periods), so a formation flown faster than ``separation / (periods *
+control period)`` can lose its separation to a robot that stops dead before anyone can react. If
+the re-plan after a detection is infeasible (a stuck robot blocking the tunnel, or inside the
+formation, where no line separates it from the group), the run does not pretend: the group is
+held where it is (commanded to stand still) and the run fails naming the constraint.
+"""
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import as_positive, as_whole
+from .behaviors import Gains
+from .errors import GroupPlanError, InputError
+from .geometry import Workspace
+from .mission import Mission
+from .simulate import Faults
+from .planner import plan as plan_mission
+from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, control_period_for
+
+__all__ = ["execute", "Detection", "ExecutionResult"]
+
+
+@dataclass(frozen=True)
+class Detection:
+    """When the group node declares a robot stuck: its measured velocity misses the commanded one
+    by more than ``threshold`` (m/s) plus ``relative`` times the commanded speed, for ``periods``
+    consecutive control periods. A declared stuck robot becomes a disc of radius robot_radius +
+    ``margin`` (m) that later plans avoid.
+
+    ``periods = 1`` (the default) declares a robot that stops dead one period after it stopped:
+    the robots behind it fly on for that long, so each extra period costs separation (on s_bend,
+    3 periods lose 1.4 cm of 0.35 m). Raise it when the measured velocities are noisy enough to
+    cross the threshold for a period: a false declaration turns a healthy robot into an obstacle
+    (safe, but it may make the re-plan infeasible and hold the group)."""
+
+    threshold: float = 0.2
+    relative: float = 0.5
+    periods: int = 1
+    margin: float = 0.05
+
+    def __post_init__(self):
+        as_positive(self.threshold, "Detection.threshold")
+        as_positive(self.relative, "Detection.relative", allow_zero=True)
+        as_whole(self.periods, "Detection.periods", low=1, high=1000)
+        as_positive(self.margin, "Detection.margin", allow_zero=True)
+
+
+@dataclass
+class ExecutionResult(KeepsPromises):
+    """Outcome of :func:`execute`.
+
+    Attributes
+    ----------
+    t, g : (M + 1,), (M + 1, n) ndarray
+        Control instants and the counted robots' group state there.
+    energy : float
+        Total ``integral sum_i |u_i|^2 dt`` of every moving robot.
+    detections : list of (t, robot, kind)
+        ``kind`` is "stuck" or "lost", ``t`` when the node declared it.
+    replans : list of dict
+        Each re-plan: when, why, how long it took, its status, whether it met its deadline.
+    held : bool
+        A re-planned mission was infeasible and the group was held where it was.
+    rejected_broadcasts : int
+        Broadcasts that noise took outside G (a spread not positive definite): the robots ignored
+        them and kept the last one they could use (or stood still before any).
+    hold_reason : str
+    promises : list of Promise
+        Free space and separation (the counted robots, and against the stuck ones, at every
+        step), target (the counted group), robots (none lost or stuck), deadlines (none missed).
+    """
+
+    t: np.ndarray
+    g: np.ndarray
+    energy: float
+    nominal_energy: float
+    detections: list
+    replans: list
+    held: bool
+    hold_reason: str
+    min_clearance: float
+    closest_pair: float
+    target_error: float
+    q_final: np.ndarray
+    counted: np.ndarray
+    rejected_broadcasts: int = 0
+    promises: list = field(default_factory=list)
+
+    def replan_times(self):
+        return np.array([r["seconds"] for r in self.replans if r["reason"] != "start"])
+
+    def summary_row(self):
+        times = self.replan_times()
+        reached = self.target_error <= TARGET_TOLERANCE
+        safe = all(p.kept for p in self.promises if p.name in ("free space", "separation"))
+        return {"status": "held" if self.held else "ok", "passed": self.passed, "reached": bool(reached), "safe": safe,
+                "broken": ",".join(p.name for p in self.broken), "energy_ratio": self.energy / self.nominal_energy,
+                "target_error": self.target_error, "min_clearance": self.min_clearance,
+                "closest_pair": self.closest_pair, "detections": len(self.detections),
+                "hold_reason": self.hold_reason[:300], "rejected_broadcasts": self.rejected_broadcasts, "replans": len(times), "missed_deadlines": sum(1 for r in self.replans if r.get("missed")),
+                "replan_median_s": float(np.median(times)) if times.size else math.nan,
+                "replan_p99_s": float(np.percentile(times, 99)) if times.size else math.nan}
+
+    def __repr__(self):
+        state = "passed" if self.passed else "BROKEN: " + ", ".join(p.name for p in self.broken)
+        return (f"ExecutionResult({state}, {len(self.replans)} plans, {len(self.detections)} detections, "
+                f"held={self.held}, energy={self.energy:.6g})")
+
+
+class _Run:
+    """The state of an executing mission between control periods."""
+
+    def __init__(self, mission, plan, faults, Tc, gains, detection, replan_knots, deadline):
+        self.m, self.faults, self.Tc, self.gains, self.det = mission, faults, Tc, gains, detection
+        self.true_radius, self.buffer = mission.robot_radius, 0.0
+        self.ab = mission.abstraction
+        n = mission.n_robots
+        self.q = mission.q0.copy()
+        self.stuck_true, self.drops = faults.checked(n, 2)
+        self.drop_k = 0
+        self.reporting = np.ones(n, bool)
+        self.frozen = np.zeros(n, bool)  # stuck (a fault) or dropped: they do not move
+        self.declared = np.zeros(n, bool)  # stuck or lost, as the node declared
+        self.mismatch = np.zeros(n, int)
+        self.u_prev = np.zeros_like(self.q)
+        self.q_prev = self.q.copy()
+        self.rng = np.random.default_rng(faults.seed)
+        self.history = []
+        self.last_valid = None  # the last broadcast the robots could use
+        self.rejected = 0  # broadcasts outside G the robots ignored
+        self.plan, self.plan_t0 = plan, 0.0
+        self.knot_h = plan.knot_spacing
+        self.per_knot = int(round(self.knot_h / Tc))
+        self.replan_knots, self.deadline = replan_knots, deadline
+        self.obstacles = []
+        self.detections, self.replans = [], [{"t": 0.0, "reason": "start", "seconds": plan.solve_time,
+                                              "status": plan.status, "used": True, "missed": False, "n": n}]
+        self.pending = False
+        self.held, self.hold_reason = False, ""
+        self.paused = False  # a robot declared stuck or lost and not yet planned around
+        self.energy = 0.0
+        self.worst_clear, self.clear_where = np.inf, ""
+        self.worst_pair, self.pair_where = np.inf, ""
+
+    # ---------------------------------------------------------------- faults and detection
+    def _faults_at(self, t):
+        while self.drop_k < len(self.drops) and self.drops[self.drop_k][0] <= t + 1e-12 * self.Tc:
+            ids = self.drops[self.drop_k][1]
+            self.reporting[ids] = False
+            self.frozen[ids] = True
+            self.drop_k += 1
+        if self.stuck_true.any() and t >= self.faults.stuck_at - 1e-12 * self.Tc:
+            self.frozen |= self.stuck_true
+
+    def _detect(self, t):
+        counted = ~self.declared
+        lost = counted & ~self.reporting
+        for i in np.flatnonzero(lost):
+            self.detections.append((t, int(i), "lost"))
+        self.declared |= lost
+        self.paused |= bool(lost.any())  # the old plan is for a group that no longer exists
+        if t > 0:
+            v = (self.q - self.q_prev) / self.Tc
+            miss = np.linalg.norm(v - self.u_prev, axis=1)
+            limit = self.det.threshold + self.det.relative * np.linalg.norm(self.u_prev, axis=1)
+            watch = ~self.declared
+            self.mismatch = np.where(watch & (miss > limit), self.mismatch + 1, 0)
+            for i in np.flatnonzero(watch & (self.mismatch >= self.det.periods)):
+                self.detections.append((t, int(i), "stuck"))
+                self.declared[i] = True
+                self.paused = True
+                self.obstacles.append((self.q[i].copy(), self.m.robot_radius + self._margin(), int(i)))
+        if lost.any() or len(self.detections) and self.detections[-1][0] == t:
+            self.pending = True
+
+    def _margin(self):
+        """The stuck robot's disc: its radius plus a margin that its neighbours, kept at the
+        separation, still clear (at most separation - 2 robot_radius)."""
+        sep = self.m.constraints.separation
+        room = self.det.margin if sep is None else min(self.det.margin, max(0.0, sep - 2 * self.m.robot_radius))
+        return room if self.m.robot_radius + room > 0 else 1e-3 * self.m.workspace.extent
+
+    # ---------------------------------------------------------------- re-planning
+    def _remaining(self, t):
+        """The rest of the mission from the counted robots' measured positions."""
+        m = self.m
+        counted = ~self.declared
+        ws = m.workspace
+        from .geometry import Disc
+
+        discs = [*ws.discs, *[Disc(c, r, name=f"stuck robot {i}") for c, r, i in self.obstacles]]
+        workspace = Workspace(bounds=ws.bounds, corridor=ws.cells, discs=discs, polygons=ws.polygons)
+        T_left = m.T - t
+        K_left = max(1, int(round(T_left / self.knot_h)))
+        waypoints = [w.__class__(w.t - t, w.mu, w.Sigma, w.sigma, w.region) for w in m.waypoints if w.t > t + 1e-9]
+        # the buffer is a target, not a condition on the measured start: a re-plan asks for as much
+        # of it as the robots have now (never less than the mission's own separation)
+        c, q = m.constraints, self.q[counted]
+        changes = {}
+        if self.buffer and c.separation is not None:
+            from scipy.spatial import cKDTree
+
+            l_min = float(cKDTree(q).query(q, k=2)[0][:, 1].min())
+            true_sep = c.separation - self.buffer
+            changes = {"robot_radius": self.true_radius,
+                       "constraints": c.replace(separation=max(true_sep, min(c.separation, l_min - 1e-9)))}
+        return m.replace(robots=q, T=T_left, workspace=workspace, waypoints=waypoints,
+                         solver=m.solver.replace(intervals=K_left), name=f"{m.name} (t = {t:.3g})", **changes)
+
+    def _replan(self, t, reason):
+        from .planner import GroupOCP
+
+        t0 = time.perf_counter()
+        entry = {"t": t, "reason": reason, "n": int((~self.declared).sum())}
+        try:
+            rest = self._remaining(t)
+            done = int(round(self.plan_t0 / self.knot_h))
+            k_now = int(round(t / self.knot_h)) - done  # knots of the current plan already flown
+            cells = self.plan.cells[k_now:] if k_now < len(self.plan.cells) else None
+            ocp = GroupOCP(rest)
+            new = ocp.solve(schedule=cells if cells is not None and len(cells) == ocp.K else None,
+                            warm_start=_shifted(self.plan, k_now, rest))
+            entry.update(status=new.status)
+        except GroupPlanError as exc:
+            new = None
+            entry.update(status="infeasible", error=str(exc)[:300])
+        entry["seconds"] = time.perf_counter() - t0
+        entry["missed"] = entry["seconds"] > self.deadline
+        entry["used"] = new is not None and not entry["missed"]
+        self.replans.append(entry)
+        if entry["used"]:
+            self.plan, self.plan_t0 = new, t
+            self.paused = False
+        elif new is None and reason == "detection":  # the old plan runs into the stuck robot
+            self.held, self.hold_reason = True, f"re-plan at t = {t:.4g} ({reason}) failed: {entry['error']}"
+        # a scheduled re-plan that fails leaves the old plan in force: nothing new is in its way
+        # a late answer to a detection is tried again at the next knot (the old plan meanwhile)
+        self.pending = reason == "detection" and entry["missed"] and not self.held
+
+    # ---------------------------------------------------------------- one period
+    def _command(self, t, g):
+        if self.held or self.paused:
+            return np.zeros(self.ab.size)
+        tau = t - self.plan_t0
+        return self.gains.matrix @ (self.plan(tau) - g) + self.plan.rate(tau)
+
+    def _monitor(self, t):
+        ws, r = self.m.workspace, self.true_radius
+        counted = ~self.declared & self.reporting
+        qc = self.q[counted]
+        c = ws.clearance(qc, r)
+        i = int(np.argmin(c))
+        if c[i] < self.worst_clear:
+            self.worst_clear, self.clear_where = float(c[i]), f"robot {int(np.flatnonzero(counted)[i])} at t = {t:.4g}"
+        phys = counted | (self.frozen & self.reporting)  # the stuck ones are still there; the lost ones are not known
+        if phys.sum() >= 2:
+            from scipy.spatial import cKDTree
+
+            pts = self.q[phys]
+            dist, idx = cKDTree(pts).query(pts, k=2)
+            j = int(np.argmin(dist[:, 1]))
+            if dist[j, 1] < self.worst_pair:
+                ids = np.flatnonzero(phys)
+                self.worst_pair = float(dist[j, 1])
+                self.pair_where = f"robots {ids[j]} and {ids[idx[j, 1]]} at t = {t:.4g}"
+
+    def period(self, k):
+        t = k * self.Tc
+        self._faults_at(t)
+        self._detect(t)
+        on_knot = k % self.per_knot == 0 and k > 0
+        knot = k // self.per_knot
+        if on_knot and not self.held and (self.pending or (self.replan_knots and knot % self.replan_knots == 0)):
+            self._replan(t, "detection" if self.pending else "schedule")
+        counted = ~self.declared
+        qc = self.q[counted]
+        mu, Sigma, _ = self.ab.moments(qc)
+        g = self.ab.pack(mu, Sigma)
+        f = self.faults
+        g_meas = g + (self.rng.normal(scale=f.broadcast_noise, size=g.size) if f.broadcast_noise else 0.0)
+        cmd = self._command(t, g_meas)
+        self.history.append((g_meas, cmd))
+        g_b, cmd_b = self.history[max(0, len(self.history) - 1 - f.delay)]
+        del self.history[: max(0, len(self.history) - 1 - f.delay)]
+        mu_b, S_b = self.ab.unpack(g_b + f.delay * self.Tc * cmd_b)  # extrapolated to now
+        if not self.ab.spread_valid(S_b)[0]:
+            mu_b, S_b = self.ab.unpack(g_b)
+        if self.ab.spread_valid(S_b)[0]:
+            self.last_valid = (mu_b, S_b, cmd_b)
+        else:  # noise took the broadcast outside G: the robots keep the last one they could use
+            self.rejected += 1
+            mu_b, S_b, cmd_b = self.last_valid if self.last_valid is not None else (mu_b, None, None)
+        if S_b is None:  # nothing usable yet: stand still
+            mu_dot, A = np.zeros(self.q.shape[1]), np.zeros((self.q.shape[1],) * 2)
+        else:
+            mu_dot, A = self.ab.gain(mu_b, S_b, cmd_b)
+        # the law's command for every robot the node counts (what it expects them to do); the
+        # robots that cannot move (stuck, dropped) do not
+        u_cmd = np.where(counted[:, None], mu_dot + (self.q - mu_b) @ A.T, 0.0)
+        u = np.where(self.frozen[:, None], 0.0, u_cmd)
+        self.u_prev = u_cmd
+        self.q_prev = self.q.copy()
+        self._monitor(t)
+        self.q = self.q + self.Tc * u
+        self.energy += self.Tc * float(np.sum(u**2))
+        return g
+
+
+def execute(mission: Mission, *, replan_every: float | None = None, faults: Faults | None = None,
+            control_period: float | None = None, gains: Gains | None = None, detection: "Detection | None" = None,
+            buffer: float = 0.0) -> "ExecutionResult":
+    """Run a mission closed-loop with fault detection and receding-horizon re-planning.
+
+    Parameters
+    ----------
+    mission : Mission
+        With a fixed horizon.
+    replan_every : float, optional, keyword-only
+        Seconds between scheduled re-plans (rounded to whole knots of the first plan); None:
+        re-plan only after a detection.
+    faults : Faults, optional, keyword-only
+    control_period : float, optional, keyword-only
+        Default: the largest <= 0.01 s dividing the knot spacing.
+    gains : Gains, optional, keyword-only
+        Default: the mission's.
+    detection : Detection, optional, keyword-only
+    buffer : float, keyword-only
+        Plan (and re-plan) with the separation and the robots' diameter this much larger than the
+        mission's (m): room for measurement noise and delay. The promises are checked against the
+        mission's own values.
+
+    Returns
+    -------
+    ExecutionResult
+    """
+    if not isinstance(mission, Mission) or mission.T is None:
+        raise InputError("execute needs a groupplan.Mission with a fixed horizon T")
+    faults = faults if faults is not None else Faults()
+    detection = detection if detection is not None else Detection()
+    gains = gains if gains is not None else Gains(mission.tracking.K_mu, mission.tracking.k_sigma,
+                                                  abstraction=mission.abstraction)
+    as_positive(buffer, "buffer", allow_zero=True)
+    planned = mission
+    if buffer:
+        c = mission.constraints
+        planned = mission.replace(robot_radius=mission.robot_radius + 0.5 * buffer,
+                                  constraints=c.replace(separation=(c.separation or 2 * mission.robot_radius) + buffer))
+    plan = plan_mission(planned)
+    Tc = as_positive(control_period, "control_period") if control_period is not None else control_period_for(plan)
+    knot_h = plan.knot_spacing
+    replan_knots = 0 if replan_every is None else max(1, int(round(as_positive(replan_every, "replan_every") / knot_h)))
+    deadline = replan_knots * knot_h if replan_knots else knot_h
+    run = _Run(planned, plan, faults, Tc, gains, detection, replan_knots, deadline)
+    run.true_radius, run.buffer = mission.robot_radius, float(buffer)
+    steps = int(round(mission.T / Tc))
+    gs = np.empty((steps + 1, mission.abstraction.size))
+    for k in range(steps):
+        gs[k] = run.period(k)
+    counted = ~run.declared
+    mu, Sigma, _ = mission.abstraction.moments(run.q[counted])
+    gs[-1] = mission.abstraction.pack(mu, Sigma)
+    run._monitor(mission.T)
+    target_error = _target_error(mission, mu, Sigma, run.q[counted])
+    tol = mission.workspace.tolerance
+    sep = mission.constraints.separation
+    promises = [Promise("free space", run.worst_clear >= -tol, run.worst_clear, -tol, math.nan, 0,
+                        f"a counted robot left the free space ({run.clear_where})")]
+    if sep is not None:
+        promises.append(Promise("separation", run.worst_pair >= sep - tol, run.worst_pair - sep, -tol, math.nan, 0,
+                                f"closest pair {run.worst_pair:.4g} < {sep:g} ({run.pair_where})"))
+    promises.append(Promise("target", target_error <= TARGET_TOLERANCE and not run.held, -target_error,
+                            -TARGET_TOLERANCE, mission.T, 0,
+                            run.hold_reason or f"the counted robots missed the target by {target_error:.3g}"))
+    lost = [d for d in run.detections if d[2] == "lost"]
+    stuck = [d for d in run.detections if d[2] == "stuck"]
+    promises.append(Promise("robots", not run.detections, -float(len(run.detections)), 0.0, math.nan,
+                            len(run.detections), f"{len(lost)} robots lost and {len(stuck)} declared stuck: "
+                                                 f"{[(round(t, 3), i, kind) for t, i, kind in run.detections][:8]}"))
+    missed = sum(1 for r in run.replans if r.get("missed"))
+    promises.append(Promise("deadlines", missed == 0, -float(missed), 0.0, math.nan, missed,
+                            f"{missed} re-plans slower than the re-planning period ({deadline:g} s)"))
+    return ExecutionResult(t=np.arange(steps + 1) * Tc, g=gs, energy=run.energy, nominal_energy=plan.energy,
+                           detections=run.detections, replans=run.replans, held=run.held, hold_reason=run.hold_reason,
+                           min_clearance=run.worst_clear, closest_pair=run.worst_pair, target_error=target_error,
+                           q_final=run.q, counted=counted, rejected_broadcasts=run.rejected, promises=promises)
+
+
+def _shifted(plan, k, mission):
+    """The rest of a plan from its knot k, as a warm start for the re-planned mission (the map
+    taken relative to knot k, where the re-plan starts; the mean shifted to the measured one)."""
+    from .planner import Plan
+
+    if k >= plan.K or plan.K - k != mission.solver.intervals:
+        return None
+    inv = np.linalg.inv(plan.Phi[k])
+    mu0 = mission.abstraction.moments(mission.q0)[0]
+    return Plan(times=plan.times[k:] - plan.times[k], mu=plan.mu[k:] - plan.mu[k] + mu0, Phi=plan.Phi[k:] @ inv,
+                Sigma0=mission.abstraction.moments(mission.q0)[1], abstraction=plan.abstraction,
+                n_robots=mission.n_robots, energy=0.0, status="optimal")
+
+
+def _target_error(mission, mu, Sigma, q):
+    ab, tgt = mission.abstraction, mission.target
+    extent = mission.workspace.extent
+    parts = [0.0]
+    if tgt.mu is not None:
+        d2 = float(np.sum((mu - tgt.mu) ** 2))
+        if tgt.spread is not None:
+            d2 += ab.spread_distance2(ab.spread_of(Sigma), tgt.spread)
+        parts.append(math.sqrt(max(d2, 0.0)) / extent)
+    if tgt.region is not None:
+        parts.append(max(0.0, float(-np.min(tgt.region.signed_clearance(q) - mission.robot_radius))) / extent)
+    return max(parts)

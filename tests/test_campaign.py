@@ -1,0 +1,44 @@
+"""Campaigns on Dask: a LocalCluster of 2 workers runs a small seeded batch, the rows come back in
+order, and any row replays alone to the same figures."""
+
+import numpy as np
+import pytest
+
+import groupplan as gp
+
+
+def batch():
+    return [gp.campaign.Run("paper_tunnel", seed=s, faults={"lost": 0.3}, replan=r, label=f"{s}/{r}")
+            for s in (0, 1) for r in (None, 0.25)]
+
+
+def test_a_local_cluster_of_two_workers_runs_the_batch_and_rows_replay_alone(tmp_path):
+    runs = batch()
+    rows = gp.campaign.run_all(runs, workers=2)
+    assert [r["label"] for r in rows] == [r.label for r in runs]
+    assert all(r["status"] in ("optimal", "ok") for r in rows), rows
+    # the same seed gives the same robots lost, whichever process ran it
+    again = gp.campaign.execute(gp.campaign.Run(**rows[3]["run"]))
+    assert again["energy_ratio"] == pytest.approx(rows[3]["energy_ratio"], rel=1e-12)
+    assert again["target_error"] == pytest.approx(rows[3]["target_error"], abs=1e-12)
+    open_loop = [r for r in rows if r["run"]["replan"] is None]
+    assert all("robots" in r["broken"] for r in open_loop)  # a lost robot is a broken promise
+    text = gp.campaign.table(rows)
+    assert text.splitlines()[0].startswith("mission") and len(text.splitlines()) == 5
+    path = gp.campaign.write_csv(rows, tmp_path / "rows.csv")
+    assert path.read_text().count("\n") == 5
+
+
+def test_runs_are_checked_and_sweeps_override_the_file():
+    with pytest.raises(gp.InputError, match="unknown fault"):
+        gp.campaign.Run("paper_tunnel", faults={"stuk": 0.2})
+    with pytest.raises(gp.InputError, match="Run.seed"):
+        gp.campaign.Run("paper_tunnel", seed=-1)
+    with pytest.raises(gp.InputError, match="Run.detect_periods must be >= 1"):
+        gp.campaign.Run("paper_tunnel", detect_periods=0)
+    row = gp.campaign.execute(gp.campaign.Run("paper_tunnel", overrides={"horizon.T": 3.0}))
+    assert row["passed"] and row["energy_ratio"] == pytest.approx(1.0, abs=1e-9)
+    bad = gp.campaign.execute(gp.campaign.Run("paper_tunnel", jitter=5.0, seed=2))
+    assert bad["status"] == "error" and not bad["passed"]  # a jitter that throws robots outside is reported
+    same = [gp.campaign.execute(gp.campaign.Run("paper_tunnel", jitter=0.01, seed=4))["energy_ratio"] for _ in range(2)]
+    assert same[0] == same[1] and np.isfinite(same[0])

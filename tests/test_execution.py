@@ -1,0 +1,169 @@
+"""Closed-loop missions under faults: detection of stuck and lost robots, stuck robots as
+obstacles, the infeasible re-plan path, and one seeded run per fault model."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import groupplan as gp
+
+
+@pytest.fixture(scope="module")
+def tunnel():
+    return gp.missions.load("paper_tunnel")
+
+
+def kinds(result):
+    return [(i, kind) for _, i, kind in result.detections]
+
+
+def test_nothing_is_detected_without_faults_and_the_rest_of_the_plan_is_reproduced(tunnel):
+    """Re-planning every 0.25 s from an unperturbed state, keeping the earlier plan's cell
+    schedule, gives back the rest of the same plan (Bellman): energy 1 to 1e-9 of the plan."""
+    result = gp.execute(tunnel, replan_every=0.25)
+    assert result.passed and not result.detections and len(result.replans) == 8
+    assert result.energy / result.nominal_energy == pytest.approx(1.0, abs=1e-9)
+
+
+def test_no_false_detection_under_noise_and_delay(tunnel):
+    """Broadcast noise 0.02 and a 3-period delay make the robots' velocities differ from what the
+    node expects, but not by the detection threshold: nobody is declared stuck or lost."""
+    for seed in range(3):
+        result = gp.execute(tunnel, replan_every=0.25, buffer=0.03,
+                            faults=gp.Faults(broadcast_noise=0.02, delay=3, seed=seed))
+        assert result.detections == []
+
+
+def test_a_robot_stuck_from_the_start_is_declared_after_the_set_number_of_periods(tunnel):
+    for periods in (1, 3):
+        result = gp.execute(tunnel, faults=gp.Faults(stuck=(9,)), detection=gp.Detection(periods=periods))
+        assert kinds(result) == [(9, "stuck")]
+        assert result.detections[0][0] == pytest.approx(periods * 0.01, abs=1e-9)
+
+
+def test_a_robot_stuck_mid_run_is_declared_after_it_stops_and_avoided(tunnel):
+    """Robot 4 (the formation's outermost, at (9, 6)) stops at t = 0.3 s: declared stuck at
+    t = 0.31 s (one period of mismatch), it becomes a disc obstacle, the others re-plan around
+    it and reach the target, never closer to it than the separation."""
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(4,), stuck_at=0.3))
+    t, robot, kind = result.detections[0]
+    assert (robot, kind) == (4, "stuck") and t == pytest.approx(0.31, abs=1e-9)
+    assert any(r["reason"] == "detection" for r in result.replans)
+    assert result.target_error <= 1e-3
+    assert result.closest_pair >= tunnel.constraints.separation - 1e-6  # the stuck robot included
+    # it is still where it stopped: on the nominal plan at the first period >= 0.3 s (the
+    # unperturbed tracking error is below 1e-6 m), metres away from its planned end
+    plan = gp.plan(tunnel)
+    at_stop, at_end = plan.robot_positions([0.3, plan.T])[:, 4]
+    assert np.linalg.norm(result.q_final[4] - at_stop) <= 1e-3
+    assert np.linalg.norm(result.q_final[4] - at_end) >= 1.0
+    names = {p.name for p in result.broken}
+    assert names <= {"robots", "deadlines"}  # only the declared fault (and perhaps the wall clock)
+
+
+def test_a_lost_robot_is_declared_at_once_and_the_rest_reach_the_target(tunnel):
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(dropouts=((0.6, (2, 5, 7)),)))
+    assert kinds(result) == [(2, "lost"), (5, "lost"), (7, "lost")]
+    assert all(abs(t - 0.6) < 1e-9 for t, _, _ in result.detections)
+    assert result.counted.sum() == 7 and result.target_error <= 1e-3
+    robots = next(p for p in result.promises if p.name == "robots")
+    assert not robots.kept and "3 robots lost" in robots.detail
+
+
+def test_a_stuck_robot_inside_the_formation_makes_the_re_plan_infeasible_and_the_group_is_held(tunnel, tmp_path):
+    """Robot 0 (5, 5) sits inside the formation: no line separates the others' hull from it, so the
+    re-planned mission is infeasible; the group is held where it is (it stops) instead of
+    pretending, and the run fails naming the constraint. The command line exits 1."""
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(0,), stuck_at=0.3))
+    assert result.held and "obstacles constraint" in result.hold_reason and "stuck robot 0" in result.hold_reason
+    assert not result.passed and result.min_clearance > 0
+    res = subprocess.run([sys.executable, "-m", "groupplan", "track", gp.missions.path("paper_tunnel"), "--replan",
+                          "0.25", "--stuck", "0.1", "--stuck-at", "0.3", "--out", tmp_path], capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 1
+    assert "robot 0 declared stuck" in res.stderr and "re-plan at t = 0.35" in res.stderr.splitlines()[-1]
+
+
+def test_the_group_pauses_from_a_stuck_declaration_until_a_re_plan_avoids_it():
+    """s_bend's thin formation flies at up to about 3 m/s with 0.35 m between robots; seven robots
+    stop dead at t = 0.698 s and the next knot is 0.8 s. Following the old plan until then drove
+    robot 27 to within 0.051 m of stuck robot 28. Paused at the declaration (t = 0.71 s, one period
+    of mismatch), the separation is kept; declared after 3 periods (t = 0.73 s) the pair loses what
+    the robots flew meanwhile (0.336 m). The re-plan, infeasible (stuck robot 16 inside the hull),
+    is refused by the start check in milliseconds instead of seconds of IPOPT."""
+    mission = gp.missions.load("s_bend")
+    faults = gp.Faults(stuck=(16, 21, 28, 29, 31, 34, 35), stuck_at=0.6981112645761138)
+    result = gp.execute(mission, replan_every=1.0, buffer=0.05, faults=faults)
+    assert {i for _, i, _ in result.detections} == set(faults.stuck)
+    assert all(abs(t - 0.71) < 1e-9 for t, _, _ in result.detections)
+    assert result.held and "stuck robot 16 meets the robots' convex hull" in result.hold_reason
+    assert result.replans[-1]["seconds"] < 0.5
+    assert result.closest_pair >= mission.constraints.separation and result.min_clearance > 0
+    # 3 periods of 0.01 s at the closing speed: the pair loses at most ~0.015 m of its 0.35 m
+    slow = gp.execute(mission, replan_every=1.0, buffer=0.05, faults=faults, detection=gp.Detection(periods=3))
+    assert all(abs(t - 0.73) < 1e-9 for t, _, _ in slow.detections) and slow.held
+    assert 0.33 < slow.closest_pair < mission.constraints.separation
+
+
+def test_a_scheduled_re_plan_that_fails_leaves_the_old_plan_in_force(tunnel, monkeypatch):
+    """Every re-plan after the first plan fails (the solver made to raise). Without a detection
+    nothing new is in the old plan's way, so it stays in force: the run is the nominal plan tracked
+    (energy ratio 1 to 1e-9, every promise kept). After a detection the old plan would fly the
+    group into the stuck robot: the group is held and the run fails, naming the failure."""
+    solve = gp.GroupOCP.solve
+    calls = []
+
+    def failing(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            return solve(self, *args, **kwargs)
+        raise gp.InfeasibleProblemError("the corridor constraint (made to fail by the test)")
+
+    monkeypatch.setattr(gp.GroupOCP, "solve", failing)
+    result = gp.execute(tunnel, replan_every=0.25)
+    assert [r["status"] for r in result.replans[1:]] == ["infeasible"] * 7  # at 0.25, 0.5, ..., 1.75 s
+    assert not any(r["used"] for r in result.replans[1:])
+    assert result.passed and not result.held
+    assert result.energy / result.nominal_energy == pytest.approx(1.0, abs=1e-9)
+    calls.clear()
+    stuck = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(4,), stuck_at=0.3))
+    assert stuck.held and "made to fail by the test" in stuck.hold_reason and not stuck.passed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("faults, seed", [
+    pytest.param({"stuck": 0.2}, 1, id="stuck"),
+    pytest.param({"lost": 0.3}, 0, id="lost"),
+    pytest.param({"noise": 0.02, "delay": 3}, 0, id="noise-delay"),
+    pytest.param({"stuck": 0.2, "lost": 0.3, "noise": 0.02, "delay": 3}, 7, id="all-three"),
+])
+def test_one_seeded_run_per_fault_model_is_safe_and_on_target(faults, seed):
+    """A seeded run of each fault model of the campaign (paper_tunnel, re-planning every 0.25 s
+    with 0.03 m of extra separation): every counted robot in the free space at every step, the
+    separation kept (stuck robots included), the counted group on target. The seeds are ones whose
+    stuck robots are on the formation's edge (one inside it cannot be avoided, see above) and, for
+    all three faults, one in which the noise does not eat the 0.03 m buffer: `groupplan bench
+    faults` reports how often that happens (README)."""
+    row = gp.campaign.execute(gp.campaign.Run("paper_tunnel", seed=seed, faults=faults, replan=0.25, buffer=0.03))
+    assert row["safe"] and row["reached"], row
+
+
+def test_a_broadcast_that_noise_takes_outside_g_is_ignored_not_a_crash(tunnel):
+    """At the tunnel the variance falls to about 0.03 m^2; broadcast noise 0.3 makes it negative in
+    many periods. Such a broadcast is no group state (eq. 34 needs sigma > 0): the robots keep the
+    last one they could use, the count is reported, and the run is judged by its promises (here it
+    breaks them) instead of raising an input error mid-run."""
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(broadcast_noise=0.3, seed=1))
+    assert result.rejected_broadcasts > 0
+    assert result.summary_row()["rejected_broadcasts"] == result.rejected_broadcasts
+    clean = gp.execute(tunnel, replan_every=0.25)
+    assert clean.rejected_broadcasts == 0
+
+
+def test_execute_validates_its_arguments(tunnel):
+    with pytest.raises(gp.InputError, match="replan_every must be > 0"):
+        gp.execute(tunnel, replan_every=-1.0)
+    with pytest.raises(gp.InputError, match="Detection.periods"):
+        gp.Detection(periods=0)
