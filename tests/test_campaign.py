@@ -12,6 +12,7 @@ def batch():
             for s in (0, 1) for r in (None, 0.25)]
 
 
+@pytest.mark.slow  # starts a dask LocalCluster: a few seconds
 def test_a_local_cluster_of_two_workers_runs_the_batch_and_rows_replay_alone(tmp_path):
     runs = batch()
     rows = gp.campaign.run_all(runs, workers=2)

@@ -38,7 +38,8 @@ def test_no_false_detection_under_noise_and_delay(tunnel):
 
 def test_a_robot_stuck_from_the_start_is_declared_after_the_set_number_of_periods(tunnel):
     for periods in (1, 3):
-        result = gp.execute(tunnel, faults=gp.Faults(stuck=(9,)), detection=gp.Detection(periods=periods))
+        result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(9,)),
+                            detection=gp.Detection(periods=periods))
         assert kinds(result) == [(9, "stuck")]
         assert result.detections[0][0] == pytest.approx(periods * 0.01, abs=1e-9)
 
@@ -86,6 +87,7 @@ def test_a_stuck_robot_inside_the_formation_makes_the_re_plan_infeasible_and_the
     assert "robot 0 declared stuck" in res.stderr and "re-plan at t = 0.35" in res.stderr.splitlines()[-1]
 
 
+@pytest.mark.slow
 def test_the_group_pauses_from_a_stuck_declaration_until_a_re_plan_avoids_it():
     """s_bend's thin formation flies at up to about 3 m/s with 0.35 m between robots; seven robots
     stop dead at t = 0.698 s and the next knot is 0.8 s. Following the old plan until then drove

@@ -91,6 +91,7 @@ def test_stabilisation_is_forward_euler_on_G(abstraction, d):
     assert np.allclose(r.g_dot_realised, r.g_dot_cmd, rtol=1e-9, atol=1e-9 * np.abs(e0).max())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("abstraction, d", SWEEP_CASES)
 def test_proposition3_from_random_starts(abstraction, d):
     """Propositions 2 and 3: from 12 random configurations g converges, V of eq. (31) never
@@ -129,6 +130,7 @@ def test_gains_validation():
 
 
 # ---------------------------------------------------------------- tracking, eq. 24-27
+@pytest.mark.slow
 def test_tracking_error_decays_at_the_feedback_rate():
     """From a displaced start, the tracking error decays like (1 - Tc k)^(t/Tc) ~ exp(-k t) down
     to the floor of the sampled loop: the feed-forward is held over a period while the
