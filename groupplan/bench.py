@@ -374,24 +374,43 @@ def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=
     return rows, summary
 
 
+def _at_least(low):
+    """An argparse type: a whole number >= low, refused with a one-line message otherwise."""
+    import argparse
+
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}; got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}; got {value}")
+        return value
+
+    return parse
+
+
 def main(argv=None):
-    parser = argparse.ArgumentParser(prog="groupplan bench", description=__doc__.splitlines()[0])
+    from .cli import OneLineParser
+
+    parser = OneLineParser(prog="groupplan bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="which", required=True)
     law = sub.add_parser("law", help="closed-form law vs the QP, and against a numpy copy at large N")
-    law.add_argument("--repeats", type=int, default=7)
-    law.add_argument("--large", type=int, default=1_000_000, help="N for the large-N row (default 10^6)")
+    law.add_argument("--repeats", type=_at_least(1), default=7, help="timed repeats per size (median)")
+    law.add_argument("--large", type=_at_least(2), default=1_000_000, help="N for the large-N row (default 10^6)")
     pl = sub.add_parser("plan", help="planning time against N on an L-corridor with separation")
-    pl.add_argument("--repeats", type=int, default=3)
-    pl.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 1000])
+    pl.add_argument("--repeats", type=_at_least(1), default=3, help="timed repeats per size (median)")
+    pl.add_argument("--sizes", type=_at_least(2), nargs="+", default=[10, 20, 1000], help="robot counts")
     mi = sub.add_parser("missions", help="first plan and re-solve of every shipped mission, then its tracked run")
-    mi.add_argument("--repeats", type=int, default=3)
+    mi.add_argument("--repeats", type=_at_least(1), default=3, help="timed repeats per mission (median)")
     mi.add_argument("names", nargs="*", help="missions (default: every problems/*.toml)")
     sub.add_parser("geodesic", help="free-space plans vs the closed-form geodesic, for growing K")
     fa = sub.add_parser("faults", help="the fault campaign on Dask: open loop vs re-planning, per fault model")
-    fa.add_argument("--runs", type=int, default=30)
-    fa.add_argument("--missions", nargs="+", default=["paper_tunnel", "s_bend", "obstacle_field"])
+    fa.add_argument("--runs", type=_at_least(1), default=30, help="seeded runs per mission, fault model and mode")
+    fa.add_argument("--missions", nargs="+", default=["paper_tunnel", "s_bend", "obstacle_field"],
+                    help="shipped missions (default: paper_tunnel s_bend obstacle_field)")
     fa.add_argument("--scheduler", help="address of a dask.distributed scheduler (default: a LocalCluster)")
-    fa.add_argument("--workers", type=int, default=2)
+    fa.add_argument("--workers", type=_at_least(1), default=2, help="LocalCluster worker processes")
     fa.add_argument("--csv", help="also write every run's row to this CSV")
     fa.add_argument("--quick", action="store_true", help="paper_tunnel, 2 runs per model")
     lg = sub.add_parser("large", help="swarm_100k end to end; one closed-loop step at N = 10^6 vs a copy; memory")
@@ -403,6 +422,10 @@ def main(argv=None):
     geo = sub.choices["geodesic"]
     geo.add_argument("--quick", action="store_true", help="K = 1, 5 only")
     args = parser.parse_args(argv)
+    from . import missions
+
+    for name in getattr(args, "missions", None) or getattr(args, "names", None) or ():
+        missions.path(name)  # an unknown mission is refused before anything runs
     if args.which == "law":
         if args.quick:
             bench_law((100,), 10_000, repeats=1, qp_repeats=1)

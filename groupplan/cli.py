@@ -416,8 +416,16 @@ def _tracking_options(p):
     g.add_argument("--seed", type=int, default=0, help="seed of the noise")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line (what was wrong, where to look) and
+    exit 2, like every other refused input; ``--help`` still prints the full usage."""
+
+    def error(self, message):
+        self.exit(EXIT_INPUT, f"{self.prog}: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="groupplan", description="Plan and control large groups of robots as one.")
+    parser = OneLineParser(prog="groupplan", description="Plan and control large groups of robots as one.")
     parser.add_argument("--version", action="version", version=f"groupplan {__version__}")
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--quiet", action="store_true", help="no progress messages")
@@ -487,12 +495,16 @@ def main(argv=None):
     if argv[:1] == ["bench"]:  # the benchmark script has its own options, --help included
         from . import bench
 
-        return bench.main(argv[1:])
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    rep = _Reporter(getattr(args, "quiet", False) or getattr(args, "json", False))
+        def run():
+            return bench.main(argv[1:])
+    else:
+        args = build_parser().parse_args(argv)
+        rep = _Reporter(getattr(args, "quiet", False) or getattr(args, "json", False))
+
+        def run():
+            return args.run(args, rep)
     try:
-        return args.run(args, rep)
+        return run()
     except _Broken as exc:
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_BROKEN

@@ -27,3 +27,28 @@ def test_bench_commands_run(which):
     assert len(res.stdout.strip().splitlines()) >= 3
     if which == "missions":
         assert "paper_tunnel" in res.stdout and "True" in res.stdout  # tracked and every promise kept
+
+
+@pytest.mark.parametrize("args, named", [
+    (["law", "--repeats", "0"], "--repeats"),
+    (["plan", "--sizes", "10", "1"], "--sizes"),
+    (["faults", "--runs", "-3"], "--runs"),
+    (["faults", "--workers", "0"], "--workers"),
+    (["faults", "--missions", "paper_tunnel", "nosuch"], "nosuch"),
+    (["missions", "nosuch"], "nosuch"),
+    (["nosuch"], "which"),
+])
+def test_bad_bench_arguments_are_one_line_and_exit_2(args, named):
+    """Refused before anything runs (no cluster started, no mission planned): one line on stderr
+    naming the argument, exit 2, no traceback."""
+    res = subprocess.run([sys.executable, "-m", "groupplan", "bench", *args], capture_output=True, text=True,
+                         timeout=60)
+    assert res.returncode == 2 and res.stdout == ""
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0] and "Traceback" not in res.stderr
+
+
+def test_usage_errors_of_the_main_command_are_one_line():
+    res = subprocess.run([sys.executable, "-m", "groupplan", "plan", "problems/paper_tunnel.toml", "--out", "x",
+                          "--intervals", "many"], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1 and "--intervals" in res.stderr
