@@ -343,7 +343,14 @@ def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=
                                              detect_periods=DETECT_PERIODS.get(model, 1),
                                              label=f"{model} | {'re-plan' if replan else 'open loop'}"))
     t0 = time.perf_counter()
-    rows = campaign.run_all(jobs, scheduler=scheduler, workers=workers)
+    step = max(1, len(jobs) // 20)
+
+    def progress(done, total):  # about every 5 %, on stderr (the table goes to out)
+        if done % step == 0 or done == total:
+            print(f"groupplan bench faults: {done}/{total} runs done, {time.perf_counter() - t0:.0f} s",
+                  file=sys.stderr, flush=True)
+
+    rows = campaign.run_all(jobs, scheduler=scheduler, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
     print(f"{len(rows)} runs in {wall:.0f} s on {'the cluster at ' + scheduler if scheduler else f'{workers} local workers'}",
           file=out)

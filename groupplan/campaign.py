@@ -152,7 +152,7 @@ def execute(run):
     return row
 
 
-def run_all(runs, *, scheduler=None, workers=2, local=False):
+def run_all(runs, *, scheduler=None, workers=2, local=False, progress=None):
     """Execute every run on Dask and gather the rows, in the order of the runs.
 
     Parameters
@@ -164,25 +164,38 @@ def run_all(runs, *, scheduler=None, workers=2, local=False):
     workers : int
     local : bool
         Run in this process, one after another (for debugging; the results are the same).
+    progress : callable, optional
+        Called as ``progress(done, total)`` each time a run finishes (in completion order).
     """
     runs = list(runs)
     if not all(isinstance(r, Run) for r in runs):
         raise InputError("runs must be groupplan.campaign.Run objects")
     if local:
-        return [execute(r) for r in runs]
+        rows = []
+        for r in runs:
+            rows.append(execute(r))
+            if progress is not None:
+                progress(len(rows), len(runs))
+        return rows
     from dask.distributed import Client, LocalCluster
 
     cluster = None
     if scheduler is None:
         # silence_logs: the workers' shutdown chatter (a heartbeat to a scheduler already closing);
-        # a task's own error still comes back through its future
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        # a task's own error still comes back through its future. dashboard_address ":0": the
+        # scheduler's HTTP server on a free port (None still takes 8787, and warns when it is busy)
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.CRITICAL)
         client = Client(cluster)
     else:
         client = Client(scheduler)
     try:
         futures = client.map(execute, runs, pure=False)
+        if progress is not None:
+            from dask.distributed import as_completed
+
+            for done, _ in enumerate(as_completed(futures), start=1):
+                progress(done, len(runs))
         return client.gather(futures)
     finally:
         client.close()

@@ -15,7 +15,9 @@ def batch():
 @pytest.mark.slow  # starts a dask LocalCluster: a few seconds
 def test_a_local_cluster_of_two_workers_runs_the_batch_and_rows_replay_alone(tmp_path):
     runs = batch()
-    rows = gp.campaign.run_all(runs, workers=2)
+    seen = []
+    rows = gp.campaign.run_all(runs, workers=2, progress=lambda done, total: seen.append((done, total)))
+    assert seen == [(k, 4) for k in range(1, 5)]  # one call per finished run
     assert [r["label"] for r in rows] == [r.label for r in runs]
     assert all(r["status"] in ("optimal", "ok") for r in rows), rows
     # the same seed gives the same robots lost, whichever process ran it
