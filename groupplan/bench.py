@@ -383,8 +383,6 @@ def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=
 
 def _at_least(low):
     """An argparse type: a whole number >= low, refused with a one-line message otherwise."""
-    import argparse
-
     def parse(text):
         try:
             value = int(text)
