@@ -49,6 +49,7 @@ from .errors import GroupPlanError as GroupPlanError
 from .errors import InfeasibleProblemError as InfeasibleProblemError
 from .errors import InputError as InputError
 from .errors import IterationLimitError as IterationLimitError
+from .errors import MissingDependencyError as MissingDependencyError
 from .errors import ProblemFileError as ProblemFileError
 from .errors import SavedResultError as SavedResultError
 from .errors import SimulationError as SimulationError

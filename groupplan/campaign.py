@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .errors import GroupPlanError, InputError
+from .errors import GroupPlanError, InputError, MissingDependencyError
 from ._validate import as_whole
 
 __all__ = ["Run", "execute", "run_all", "table", "write_csv", "FAULT_KEYS"]
@@ -177,8 +177,12 @@ def run_all(runs, *, scheduler=None, workers=2, local=False, progress=None):
             if progress is not None:
                 progress(len(rows), len(runs))
         return rows
-    from dask.distributed import Client, LocalCluster
-
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as exc:
+        raise MissingDependencyError(
+            f"campaigns run on dask.distributed, which is not installed ({exc}): "
+            f"pip install \"groupplan[campaign]\", or from Python run_all(..., local=True) runs them one by one in this process") from None
     cluster = None
     if scheduler is None:
         # silence_logs: the workers' shutdown chatter (a heartbeat to a scheduler already closing);
@@ -192,8 +196,6 @@ def run_all(runs, *, scheduler=None, workers=2, local=False, progress=None):
     try:
         futures = client.map(execute, runs, pure=False)
         if progress is not None:
-            from dask.distributed import as_completed
-
             for done, _ in enumerate(as_completed(futures), start=1):
                 progress(done, len(runs))
         return client.gather(futures)

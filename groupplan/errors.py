@@ -15,6 +15,7 @@ __all__ = [
     "InfeasibleProblemError",
     "IterationLimitError",
     "SimulationError",
+    "MissingDependencyError",
 ]
 
 
@@ -69,3 +70,8 @@ class SimulationError(GroupPlanError, RuntimeError):
 
     The message names the time and the cause.
     """
+
+
+class MissingDependencyError(GroupPlanError, ImportError):
+    """An optional dependency is not installed; the message names the extra that brings it
+    (``pip install "groupplan[campaign]"``)."""

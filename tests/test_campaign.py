@@ -45,3 +45,19 @@ def test_runs_are_checked_and_sweeps_override_the_file():
     assert bad["status"] == "error" and not bad["passed"]  # a jitter that throws robots outside is reported
     same = [gp.campaign.execute(gp.campaign.Run("paper_tunnel", jitter=0.01, seed=4))["energy_ratio"] for _ in range(2)]
     assert same[0] == same[1] and np.isfinite(same[0])
+
+
+def test_without_dask_a_campaign_says_what_to_install(monkeypatch, capsys):
+    # dask is an optional extra: its absence is a one-line error naming the extra, not an internal error
+    import sys
+
+    for name in ("dask", "dask.distributed", "distributed"):
+        monkeypatch.setitem(sys.modules, name, None)  # import of a None entry raises ImportError
+    with pytest.raises(gp.MissingDependencyError, match=r"groupplan\[campaign\]"):
+        gp.campaign.run_all(batch()[:1], workers=1)
+    assert gp.campaign.run_all(batch()[:1], local=True)[0]["label"] == "0/None"  # local needs no dask
+    from groupplan.cli import main
+
+    assert main(["bench", "faults", "--missions", "paper_tunnel", "--runs", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("groupplan: ") and "pip install" in err[-1] and "internal error" not in err[-1]
