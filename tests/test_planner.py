@@ -402,6 +402,38 @@ def test_separation_is_certified_for_every_pair_at_every_t():
     assert plan.margins["separation (every pair, every t)"]["min"] >= -1e-9
 
 
+@pytest.mark.slow  # three solves of a 40-robot mission with obstacles: about 3 s
+def test_a_separation_the_rounds_cannot_certify_is_no_plan(monkeypatch):
+    """obstacle_field squeezes 40 robots so that more pairs bind than the first program's 32 slots
+    hold: after one round (the budget, cut here to 1) its closest pair over the intervals comes
+    to about 0.05 m, 0.15 m under the 0.2 m separation. That is no plan (SolverError naming the separation
+    and the shortfall), not an 'inaccurate' success; a shortfall within the stated slack is
+    'inaccurate' with one warning that names the separation, not IPOPT."""
+    import warnings
+
+    import groupplan.planner.ocp as ocp_module
+
+    mission = gp.missions.load("obstacle_field")
+    mission = mission.replace(solver=mission.solver.replace(intervals=10))
+    monkeypatch.setattr(ocp_module, "SEPARATION_ROUNDS", 1)
+    ocp = gp.GroupOCP(mission)  # built once, solved three times from the geodesic
+    with pytest.raises(gp.SolverError, match=r"separation: .* closer than 0\.2") as info:
+        ocp.solve()
+    assert not isinstance(info.value, gp.IterationLimitError)
+    plan = ocp.solve(warm_start="geodesic", raise_on_failure=False)
+    short = -plan.margins["separation (every pair, every t)"]["min"]
+    assert not plan.success and short > 0.01  # independently: the pair certificate below
+    dev = mission.q0 - mission.q0.mean(axis=0)
+    worst = min(gp.pairs.all_pairs_minimum(dev, plan.Phi[j], plan.Phi[j + 1])[1].min() for j in range(plan.K))
+    assert worst == pytest.approx(0.2 - short, abs=1e-9)
+    monkeypatch.setattr(ocp_module, "SEPARATION_SLACK", 1.0)  # any shortfall within the slack
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        plan = ocp.solve(warm_start="geodesic")
+    assert plan.status == "inaccurate" and ocp.builds == 1
+    assert [str(w.message).split(":")[0] for w in seen] == ["separation"]
+
+
 def test_the_program_does_not_grow_with_n():
     """The same formation (a square grid in the same square) of 100 and 1600 robots through the same
     L-corridor with a separation: the same program, variable for variable and row for row (the

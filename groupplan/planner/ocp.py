@@ -40,7 +40,7 @@ from ..mission import MAX_INTERVALS, Mission, Target
 from ..pairs import closest_pairs
 from . import precheck
 from .enclosure import EllipseEnclosure, HullEnclosure, hull_of
-from .nlp import NLP
+from .nlp import NLP, STATUSES
 from .result import Plan, exact_energy
 from .schedule import grid_path, resample, schedule
 
@@ -51,6 +51,9 @@ PAIR_SLOTS = 32
 MAX_PAIR_SLOTS = 128
 #: Rounds of "solve, certify every pair, swap the closest into the slots".
 SEPARATION_ROUNDS = 8
+#: A certified closest pair this far (relative) under the separation after the last round is an
+#: ``inaccurate`` plan (a warning); further under, no plan.
+SEPARATION_SLACK = 1e-6
 #: Estimated constraint rows above which a mission is refused before building (a documented limit).
 MAX_ROWS = 250_000
 
@@ -223,7 +226,7 @@ class GroupOCP:
                            hull_vertices=len(st.hull), hull_exact=st.hull_exact)
         if raise_on_failure and not result.success:
             raise self._failure(result)
-        if result.status == "inaccurate":
+        if result.status == "inaccurate" and result.ipopt_status in STATUSES["inaccurate"]:
             warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
                           f"margins are in plan.margins", stacklevel=2)
         return result
@@ -613,9 +616,13 @@ class GroupOCP:
                 "min": certified - sep, "where": "certified exactly over every interval" if ok else
                 "a pair between knots or outside the constrained slots"}
             if plan.success and not ok:
-                plan.status = "inaccurate"
-                warnings.warn(f"separation: after {rounds} rounds a pair still comes {sep - certified:.3g} closer than "
-                              f"{sep:g} between knots; more intervals may help", stacklevel=3)
+                short = f"after {rounds} rounds a pair still comes {sep - certified:.3g} closer than {sep:g}"
+                if certified >= sep * (1 - SEPARATION_SLACK):
+                    plan.status = "inaccurate"
+                    warnings.warn(f"separation: {short} between knots; more intervals may help", stacklevel=3)
+                else:
+                    plan.status = "failed"
+                    plan.info["failure"] = f"separation: {short}"
         return plan
 
     def _with(self, x, **blocks):
@@ -657,6 +664,9 @@ class GroupOCP:
             return IterationLimitError(
                 f"planning stopped at IPOPT's limit ({plan.ipopt_status}) after {plan.iterations} iterations, before "
                 f"converging{where}: raise solver.max_iter (now {self.mission.solver.max_iter})")
+        if "failure" in plan.info:  # IPOPT converged, but the pair certificate did not hold
+            return SolverError(f"planning failed: {plan.info['failure']} (certified over every interval after "
+                               f"IPOPT converged); try more solver.intervals")
         violated = sorted(((k, v) for k, v in plan.margins.items() if v["min"] < -1e-6), key=lambda kv: kv[1]["min"])
         if plan.status == "infeasible" or violated:
             # IPOPT's last iterate (a point of least infeasibility) names every family it could not meet
