@@ -9,11 +9,12 @@ Each :class:`Run` is a small, picklable description (a mission by name, path or 
 seed, what to vary), and :func:`execute` is a pure function of it: every random choice (which
 robots are stuck, when, the noise, the start's jitter) comes from the seed, so any row can be
 replayed alone, ``gp.campaign.execute(gp.campaign.Run(**row["run"]))``, and gives the same
-figures. The batch runs on dask.distributed (a LocalCluster of processes by default, or the
+figures (with re-planning, up to the wall clock: a re-plan that misses its deadline on a loaded
+machine changes the run; ``deadline=math.inf`` makes such a run independent of it). The batch runs on dask.distributed (a LocalCluster of processes by default, or the
 scheduler at ``scheduler``); the results are gathered into one list of rows, in the order of the
 runs. To use a cluster: start ``dask scheduler`` on one machine and ``dask worker tcp://HOST:8786``
 on the others (each with groupplan installed), then pass ``scheduler="tcp://HOST:8786"`` (or
-``groupplan campaign ... --scheduler tcp://HOST:8786``).
+``groupplan bench faults --scheduler tcp://HOST:8786``).
 """
 
 import copy
@@ -27,7 +28,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .errors import GroupPlanError, InputError, MissingDependencyError
-from ._validate import as_whole
+from ._validate import as_positive, as_real, as_whole
 
 __all__ = ["Run", "execute", "run_all", "table", "write_csv", "FAULT_KEYS"]
 
@@ -63,6 +64,9 @@ class Run:
     detect_periods : int
         With ``replan``: control periods of velocity mismatch before a robot is declared stuck
         (:class:`groupplan.Detection`).
+    deadline : float or None
+        With ``replan``: wall-clock seconds a re-plan may take (default the re-planning period;
+        ``math.inf``: never missed, so the row replays exactly on any machine).
     label : str
     """
 
@@ -74,6 +78,7 @@ class Run:
     replan: object = None
     buffer: float = 0.0
     detect_periods: int = 1
+    deadline: object = None
     label: str = ""
 
     def __post_init__(self):
@@ -83,6 +88,21 @@ class Run:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise InputError(f"Run.seed must be a whole number >= 0; got {self.seed!r}")
         as_whole(self.detect_periods, "Run.detect_periods", low=1, high=1000)
+        for key in ("stuck", "lost"):
+            if key in self.faults:
+                as_real(self.faults[key], f"Run.faults[{key!r}]", low=0.0, high=1.0)
+        if "noise" in self.faults:
+            as_positive(self.faults["noise"], "Run.faults['noise']", allow_zero=True)
+        if "delay" in self.faults:
+            as_whole(self.faults["delay"], "Run.faults['delay']", low=0, high=1000)
+        as_positive(self.jitter, "Run.jitter", allow_zero=True)
+        as_positive(self.buffer, "Run.buffer", allow_zero=True)
+        if self.replan is not None:
+            as_positive(self.replan, "Run.replan")
+        if self.deadline is not None and self.deadline != math.inf:
+            as_positive(self.deadline, "Run.deadline")
+        if not isinstance(self.overrides, dict) or not all(isinstance(k, str) and k for k in self.overrides):
+            raise InputError(f"Run.overrides must be a dict of dotted problem-file keys; got {self.overrides!r}")
 
 
 def _document(run):
@@ -102,6 +122,8 @@ def _document(run):
         *parents, last = key.split(".")
         for part in parents:
             node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError(f"Run.overrides: {key!r} goes inside {part!r}, which is a value, not a table")
         node[last] = value
     return data
 
@@ -136,7 +158,7 @@ def execute(run):
             from .execution import Detection, execute as execute_mission
 
             result = execute_mission(mission, replan_every=run.replan, faults=faults, buffer=run.buffer,
-                                     detection=Detection(periods=run.detect_periods))
+                                     detection=Detection(periods=run.detect_periods), deadline=run.deadline)
             row.update(result.summary_row())
         else:
             plan = plan_mission(mission)
@@ -146,8 +168,9 @@ def execute(run):
                        energy_ratio=result.energy_ratio, target_error=result.target_error,
                        min_clearance=result.min_clearance, closest_pair=result.closest_pair,
                        robots_outside=result.robots_outside)
-    except GroupPlanError as exc:
-        row.update(status="error", passed=False, broken=type(exc).__name__, error=str(exc)[:300])
+    except Exception as exc:  # noqa: BLE001 - one bad run must not lose the batch; a bug is marked as one
+        status = "error" if isinstance(exc, GroupPlanError) else "internal error"
+        row.update(status=status, passed=False, broken=type(exc).__name__, error=str(exc)[:300])
     row["seconds"] = time.perf_counter() - t0
     return row
 

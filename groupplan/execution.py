@@ -41,7 +41,7 @@ from .geometry import Workspace
 from .mission import Mission
 from .simulate import Faults
 from .planner import plan as plan_mission
-from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, control_period_for
+from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, control_period_for, state_error, waypoint_promise
 
 __all__ = ["execute", "Detection", "ExecutionResult"]
 
@@ -91,6 +91,8 @@ class ExecutionResult(KeepsPromises):
         Broadcasts that noise took outside G (a spread not positive definite): the robots ignored
         them and kept the last one they could use (or stood still before any).
     hold_reason : str
+    obstacles : list of (centre, radius, robot)
+        The discs the stuck robots became (re-plans keep every counted robot clear of them).
     promises : list of Promise
         Free space and separation (the counted robots, and against the stuck ones, at every
         step), target (the counted group), robots (none lost or stuck), deadlines (none missed).
@@ -111,6 +113,7 @@ class ExecutionResult(KeepsPromises):
     counted: np.ndarray
     rejected_broadcasts: int = 0
     promises: list = field(default_factory=list)
+    obstacles: list = field(default_factory=list)
 
     def replan_times(self):
         return np.array([r["seconds"] for r in self.replans if r["reason"] != "start"])
@@ -167,6 +170,8 @@ class _Run:
         self.energy = 0.0
         self.worst_clear, self.clear_where = np.inf, ""
         self.worst_pair, self.pair_where = np.inf, ""
+        self.speed2 = 0.0  # the largest squared speed any robot was commanded
+        self.widest, self.widest_where = 0.0, ""
 
     # ---------------------------------------------------------------- faults and detection
     def _faults_at(self, t):
@@ -195,16 +200,30 @@ class _Run:
                 self.detections.append((t, int(i), "stuck"))
                 self.declared[i] = True
                 self.paused = True
-                self.obstacles.append((self.q[i].copy(), self.m.robot_radius + self._margin(), int(i)))
+                self.obstacles.append((self.q[i].copy(), self._stuck_radius(i), int(i)))
         if lost.any() or len(self.detections) and self.detections[-1][0] == t:
             self.pending = True
 
-    def _margin(self):
-        """The stuck robot's disc: its radius plus a margin that its neighbours, kept at the
-        separation, still clear (at most separation - 2 robot_radius)."""
+    def _stuck_radius(self, i):
+        """The disc stuck robot i becomes: its radius plus ``Detection.margin`` and, with a
+        separation, large enough that a robot planned clear of it (by the radius re-plans use)
+        keeps the separation from it, which is what the run's separation promise measures. Never
+        larger than the counted robots' present distance allows (asking for more makes the
+        re-plan's start infeasible), nor smaller than the promise needs."""
+        r_plan = self.true_radius if self.buffer else self.m.robot_radius  # what _remaining plans with
+        want = self.true_radius + self.det.margin
+        floor = self.true_radius
         sep = self.m.constraints.separation
-        room = self.det.margin if sep is None else min(self.det.margin, max(0.0, sep - 2 * self.m.robot_radius))
-        return room if self.m.robot_radius + room > 0 else 1e-3 * self.m.workspace.extent
+        if sep is not None:
+            want = max(want, sep - r_plan)  # the planned separation (the buffer included)
+            floor = max(floor, sep - self.buffer - r_plan)  # the promised one
+        others = ~self.declared
+        others[i] = False
+        if others.any():
+            room = float(np.sqrt(np.min(np.sum((self.q[others] - self.q[i]) ** 2, axis=1)))) - r_plan
+            want = min(want, room - 1e-6 * self.m.workspace.extent)
+        radius = max(floor, want)
+        return radius if radius > 0 else 1e-3 * self.m.workspace.extent
 
     # ---------------------------------------------------------------- re-planning
     def _remaining(self, t):
@@ -264,6 +283,28 @@ class _Run:
         self.pending = reason == "detection" and entry["missed"] and not self.held
 
     # ---------------------------------------------------------------- one period
+    def _group_left(self, t, counted):
+        """Whether the counted robots still form a group (enough of them, not degenerate); if not,
+        hold from now on and say why."""
+        if self.held and self.hold_reason.startswith("no robots left"):
+            return False
+        n = int(counted.sum())
+        why = None
+        if n < 2:
+            why = f"{n} counted"
+        else:
+            try:
+                self.ab.check_nondegenerate(*self.ab.moments(self.q[counted])[:2], name="the counted robots")
+            except GroupPlanError as exc:
+                why = str(exc)
+        if why is None:
+            return True
+        self.held = True
+        self.hold_reason = (f"no robots left to form a group at t = {t:.4g} ({why}; the rest lost or stuck): the "
+                            f"group is held")
+        self.u_prev = np.zeros_like(self.q)
+        return False
+
     def _command(self, t, g):
         if self.held or self.paused:
             return np.zeros(self.ab.size)
@@ -274,10 +315,15 @@ class _Run:
         ws, r = self.m.workspace, self.true_radius
         counted = ~self.declared & self.reporting
         qc = self.q[counted]
-        c = ws.clearance(qc, r)
-        i = int(np.argmin(c))
-        if c[i] < self.worst_clear:
-            self.worst_clear, self.clear_where = float(c[i]), f"robot {int(np.flatnonzero(counted)[i])} at t = {t:.4g}"
+        if qc.shape[0]:
+            c = ws.clearance(qc, r)
+            i = int(np.argmin(c))
+            if c[i] < self.worst_clear:
+                self.worst_clear, self.clear_where = float(c[i]), f"robot {int(np.flatnonzero(counted)[i])} at t = {t:.4g}"
+        if self.m.constraints.grouping is not None and counted.sum() >= 2:
+            wide = _diameter(qc)
+            if wide > self.widest:
+                self.widest, self.widest_where = wide, f"t = {t:.4g}"
         phys = counted | (self.frozen & self.reporting)  # the stuck ones are still there; the lost ones are not known
         if phys.sum() >= 2:
             from scipy.spatial import cKDTree
@@ -299,6 +345,9 @@ class _Run:
         if on_knot and not self.held and (self.pending or (self.replan_knots and knot % self.replan_knots == 0)):
             self._replan(t, "detection" if self.pending else "schedule")
         counted = ~self.declared
+        if not self._group_left(t, counted):  # nothing to measure or to move: the group is held
+            self._monitor(t)
+            return np.full(self.ab.size, np.nan)
         qc = self.q[counted]
         mu, Sigma, _ = self.ab.moments(qc)
         g = self.ab.pack(mu, Sigma)
@@ -327,6 +376,7 @@ class _Run:
         self.u_prev = u_cmd
         self.q_prev = self.q.copy()
         self._monitor(t)
+        self.speed2 = max(self.speed2, float(np.max(np.einsum("ij,ij->i", u, u))))
         self.q = self.q + self.Tc * u
         self.energy += self.Tc * float(np.sum(u**2))
         return g
@@ -334,7 +384,7 @@ class _Run:
 
 def execute(mission: Mission, *, replan_every: float | None = None, faults: Faults | None = None,
             control_period: float | None = None, gains: Gains | None = None, detection: "Detection | None" = None,
-            buffer: float = 0.0) -> "ExecutionResult":
+            buffer: float = 0.0, deadline: float | None = None) -> "ExecutionResult":
     """Run a mission closed-loop with fault detection and receding-horizon re-planning.
 
     Parameters
@@ -354,6 +404,11 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
         Plan (and re-plan) with the separation and the robots' diameter this much larger than the
         mission's (m): room for measurement noise and delay. The promises are checked against the
         mission's own values.
+    deadline : float, optional, keyword-only
+        Wall-clock seconds a re-plan may take before it is a missed deadline (the old plan stays
+        in force). Default: the re-planning period (one knot spacing without scheduled re-plans).
+        ``math.inf`` makes the run independent of the machine's speed and load (every re-plan is in
+        time): what tests and replayable campaigns use.
 
     Returns
     -------
@@ -372,43 +427,89 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
         planned = mission.replace(robot_radius=mission.robot_radius + 0.5 * buffer,
                                   constraints=c.replace(separation=(c.separation or 2 * mission.robot_radius) + buffer))
     plan = plan_mission(planned)
-    Tc = as_positive(control_period, "control_period") if control_period is not None else control_period_for(plan)
     knot_h = plan.knot_spacing
+    if control_period is not None:
+        Tc = as_positive(control_period, "control_period")
+    else:
+        Tc = mission.tracking.control_period or control_period_for(plan)
+    per_knot = knot_h / Tc
+    if round(per_knot) < 1 or abs(per_knot - round(per_knot)) > 1e-9 * per_knot:
+        raise InputError(f"control_period = {Tc:g} s must divide the knot spacing {knot_h:g} s (re-plans start on "
+                         f"knots): use {control_period_for(plan, min(Tc, knot_h)):g} s or another divisor",
+                         key="tracking.control_period")
     replan_knots = 0 if replan_every is None else max(1, int(round(as_positive(replan_every, "replan_every") / knot_h)))
-    deadline = replan_knots * knot_h if replan_knots else knot_h
+    if deadline is None:
+        deadline = replan_knots * knot_h if replan_knots else knot_h
+    elif deadline != math.inf:
+        deadline = as_positive(deadline, "deadline")
     run = _Run(planned, plan, faults, Tc, gains, detection, replan_knots, deadline)
     run.true_radius, run.buffer = mission.robot_radius, float(buffer)
     steps = int(round(mission.T / Tc))
     gs = np.empty((steps + 1, mission.abstraction.size))
+    at_waypoint = {int(round(w.t / Tc)): None for w in mission.waypoints}
     for k in range(steps):
         gs[k] = run.period(k)
+        if k in at_waypoint:
+            at_waypoint[k] = run.q[~run.declared].copy()
     counted = ~run.declared
-    mu, Sigma, _ = mission.abstraction.moments(run.q[counted])
-    gs[-1] = mission.abstraction.pack(mu, Sigma)
     run._monitor(mission.T)
-    target_error = _target_error(mission, mu, Sigma, run.q[counted])
-    tol = mission.workspace.tolerance
-    sep = mission.constraints.separation
-    promises = [Promise("free space", run.worst_clear >= -tol, run.worst_clear, -tol, math.nan, 0,
-                        f"a counted robot left the free space ({run.clear_where})")]
-    if sep is not None:
-        promises.append(Promise("separation", run.worst_pair >= sep - tol, run.worst_pair - sep, -tol, math.nan, 0,
-                                f"closest pair {run.worst_pair:.4g} < {sep:g} ({run.pair_where})"))
-    promises.append(Promise("target", target_error <= TARGET_TOLERANCE and not run.held, -target_error,
-                            -TARGET_TOLERANCE, mission.T, 0,
-                            run.hold_reason or f"the counted robots missed the target by {target_error:.3g}"))
-    lost = [d for d in run.detections if d[2] == "lost"]
-    stuck = [d for d in run.detections if d[2] == "stuck"]
-    promises.append(Promise("robots", not run.detections, -float(len(run.detections)), 0.0, math.nan,
-                            len(run.detections), f"{len(lost)} robots lost and {len(stuck)} declared stuck: "
-                                                 f"{[(round(t, 3), i, kind) for t, i, kind in run.detections][:8]}"))
-    missed = sum(1 for r in run.replans if r.get("missed"))
-    promises.append(Promise("deadlines", missed == 0, -float(missed), 0.0, math.nan, missed,
-                            f"{missed} re-plans slower than the re-planning period ({deadline:g} s)"))
+    if run._group_left(mission.T, counted):
+        mu, Sigma, _ = mission.abstraction.moments(run.q[counted])
+        gs[-1] = mission.abstraction.pack(mu, Sigma)
+        target_error = state_error(mission, mission.target, *mission.abstraction.unpack(gs[-1]), run.q[counted])[0]
+    else:
+        gs[-1], target_error = np.nan, math.inf
+    at_waypoint[steps] = run.q[counted]
+    promises = _promises(mission, run, target_error, deadline)
+    if mission.waypoints:
+        promises.append(waypoint_promise(mission, np.arange(steps + 1) * Tc, gs, at_waypoint.get))
     return ExecutionResult(t=np.arange(steps + 1) * Tc, g=gs, energy=run.energy, nominal_energy=plan.energy,
                            detections=run.detections, replans=run.replans, held=run.held, hold_reason=run.hold_reason,
                            min_clearance=run.worst_clear, closest_pair=run.worst_pair, target_error=target_error,
-                           q_final=run.q, counted=counted, rejected_broadcasts=run.rejected, promises=promises)
+                           q_final=run.q, counted=counted, rejected_broadcasts=run.rejected, promises=promises,
+                           obstacles=run.obstacles)
+
+
+def _promises(mission, run, target_error, deadline):
+    """Every promise of the mission, checked on the executed run (the mission's own separation,
+    radius and limits, not the buffered ones it was planned with)."""
+    tol = mission.workspace.tolerance
+    c = mission.constraints
+    out = [Promise("free space", run.worst_clear >= -tol, run.worst_clear, -tol, math.nan, 0,
+                   f"a counted robot left the free space ({run.clear_where})")]
+    if c.separation is not None:
+        out.append(Promise("separation", run.worst_pair >= c.separation - tol, run.worst_pair - c.separation, -tol,
+                           math.nan, 0, f"closest pair {run.worst_pair:.4g} < {c.separation:g} ({run.pair_where})"))
+    if c.max_speed is not None:
+        fastest = math.sqrt(run.speed2)
+        out.append(Promise("speed", fastest <= c.max_speed * (1 + 1e-6), c.max_speed - fastest, 0.0, math.nan, 0,
+                           f"a robot was commanded {fastest:.6g} > {c.max_speed:g}"))
+    if c.grouping is not None:
+        out.append(Promise("grouping", run.widest <= c.grouping * (1 + 1e-6), c.grouping - run.widest, 0.0,
+                           math.nan, 0, f"widest pair {run.widest:.6g} > {c.grouping:g} ({run.widest_where})"))
+    out.append(Promise("target", target_error <= TARGET_TOLERANCE and not run.held, -target_error, -TARGET_TOLERANCE,
+                       mission.T, 0, run.hold_reason or f"the counted robots missed the target by {target_error:.3g}"))
+    lost = [d for d in run.detections if d[2] == "lost"]
+    stuck = [d for d in run.detections if d[2] == "stuck"]
+    out.append(Promise("robots", not run.detections, -float(len(run.detections)), 0.0, math.nan, len(run.detections),
+                       f"{len(lost)} robots lost and {len(stuck)} declared stuck: "
+                       f"{[(round(t, 3), i, kind) for t, i, kind in run.detections][:8]}"))
+    missed = sum(1 for r in run.replans if r.get("missed"))
+    out.append(Promise("deadlines", missed == 0, -float(missed), 0.0, math.nan, missed,
+                       f"{missed} re-plans slower than their deadline ({deadline:g} s)"))
+    return out
+
+
+def _diameter(q):
+    """The largest distance between two of the robots (over their convex hull's vertices)."""
+    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial.distance import pdist
+
+    try:
+        q = q[ConvexHull(q).vertices]
+    except (QhullError, ValueError):  # collinear or too few: every robot is a candidate
+        pass
+    return float(pdist(q).max()) if len(q) > 1 else 0.0
 
 
 def _shifted(plan, k, mission):
@@ -424,16 +525,3 @@ def _shifted(plan, k, mission):
                 Sigma0=mission.abstraction.moments(mission.q0)[1], abstraction=plan.abstraction,
                 n_robots=mission.n_robots, energy=0.0, status="optimal")
 
-
-def _target_error(mission, mu, Sigma, q):
-    ab, tgt = mission.abstraction, mission.target
-    extent = mission.workspace.extent
-    parts = [0.0]
-    if tgt.mu is not None:
-        d2 = float(np.sum((mu - tgt.mu) ** 2))
-        if tgt.spread is not None:
-            d2 += ab.spread_distance2(ab.spread_of(Sigma), tgt.spread)
-        parts.append(math.sqrt(max(d2, 0.0)) / extent)
-    if tgt.region is not None:
-        parts.append(max(0.0, float(-np.min(tgt.region.signed_clearance(q) - mission.robot_radius))) / extent)
-    return max(parts)

@@ -248,27 +248,46 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
 
 
 def _target_error(mission, run):
-    """Distance of the final group state from the target, relative to the workspace's size: the
-    2-Wasserstein distance between the two states (mean and spread together, in length units), or
-    how far the farthest robot is outside a target region."""
-    ab, tgt = mission.abstraction, mission.target
-    mu, S = ab.unpack(run.g[-1])
+    """Distance of the final group state from the target (see :func:`state_error`)."""
+    mu, S = mission.abstraction.unpack(run.g[-1])
+    return state_error(mission, mission.target, mu, S, run.q_final[run.present])
+
+
+def state_error(mission, state, mu, S, q):
+    """Distance of a group state (mu and the spread S, as ``unpack`` gives them) and its robots q from a target or waypoint, relative to
+    the workspace's size: the 2-Wasserstein distance between the two states (mean and spread
+    together, in length units), or how far the farthest robot is outside the state's region.
+    Returns the distance and a line saying what was measured."""
+    ab = mission.abstraction
     extent = mission.workspace.extent
     parts, detail = [0.0], []
-    if tgt.mu is not None:
-        d2 = float(np.sum((mu - tgt.mu) ** 2))
-        if tgt.spread is not None:
-            d2 += ab.spread_distance2(S, tgt.spread)
+    if state.mu is not None:
+        d2 = float(np.sum((mu - state.mu) ** 2))
+        if state.spread is not None:
+            d2 += ab.spread_distance2(S, state.spread)
         parts.append(np.sqrt(max(d2, 0.0)) / extent)
-        detail.append(f"final mean {np.round(mu, 6).tolist()} vs {tgt.mu.tolist()}, W2 distance "
+        detail.append(f"mean {np.round(mu, 6).tolist()} vs {state.mu.tolist()}, W2 distance "
                       f"{np.sqrt(max(d2, 0.0)):.4g} m")
-    if tgt.region is not None:
-        q_end = run.q_final[run.present]
-        out = float(-np.min(tgt.region.signed_clearance(q_end) - mission.robot_radius))
-        parts.append(max(out, 0.0) / extent)
-        detail.append(f"{int(np.sum(tgt.region.signed_clearance(q_end) < mission.robot_radius))} robots outside "
-                      f"{tgt.region.name}")
+    if state.region is not None:
+        clear = state.region.signed_clearance(q) - mission.robot_radius
+        parts.append(max(float(-np.min(clear)), 0.0) / extent)
+        detail.append(f"{int(np.sum(clear < 0))} of {len(q)} robots outside {state.region.name}")
     return max(parts), "; ".join(detail)
+
+
+def waypoint_promise(mission, t, g, positions):
+    """The waypoints, checked on a run: the group state (and, for a region, the robots) at the
+    control instant nearest each waypoint's time, within the target tolerance."""
+    ab = mission.abstraction
+    worst, when, why, missed = 0.0, math.nan, "", 0
+    for w in mission.waypoints:
+        k = int(np.argmin(np.abs(t - w.t)))
+        err, detail = state_error(mission, w, *ab.unpack(g[k]), positions(k))
+        missed += err > TARGET_TOLERANCE
+        if err >= worst:
+            worst, when, why = err, float(t[k]), f"{w.name} at t = {t[k]:.4g}: {detail}"
+    return Promise("waypoints", missed == 0, -worst, -TARGET_TOLERANCE, when, missed,
+                   f"missed {missed} of {len(mission.waypoints)} waypoints; worst {why}")
 
 
 def promises(mission, result, watch, target_detail=""):
@@ -306,6 +325,8 @@ def promises(mission, result, watch, target_detail=""):
                        f"{int(lost.sum())} robots lost (stopped reporting): {np.flatnonzero(lost)[:10].tolist()}"))
     out.append(Promise("target", result.target_error <= TARGET_TOLERANCE, -result.target_error, -TARGET_TOLERANCE,
                        float(run.t[-1]), 0, f"missed the target: {target_detail}"))
+    if mission.waypoints:  # a region waypoint is judged on the recorded robots (all of them up to 1000)
+        out.append(waypoint_promise(mission, run.t, run.g, lambda k: run.positions[k]))
     if result.exact:
         dev = abs(result.energy_ratio - 1.0)
         out.append(Promise("energy", dev <= 1e-6, -dev, -1e-6, math.nan, 0,

@@ -1,6 +1,8 @@
 """Campaigns on Dask: a LocalCluster of 2 workers runs a small seeded batch, the rows come back in
 order, and any row replays alone to the same figures."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -8,8 +10,9 @@ import groupplan as gp
 
 
 def batch():
-    return [gp.campaign.Run("paper_tunnel", seed=s, faults={"lost": 0.3}, replan=r, label=f"{s}/{r}")
-            for s in (0, 1) for r in (None, 0.25)]
+    # no wall-clock deadline: a re-planning row then replays to the same figures on any machine
+    return [gp.campaign.Run("paper_tunnel", seed=s, faults={"lost": 0.3}, replan=r, label=f"{s}/{r}",
+                            deadline=math.inf if r else None) for s in (0, 1) for r in (None, 0.25)]
 
 
 @pytest.mark.slow  # starts a dask LocalCluster: a few seconds
@@ -39,6 +42,14 @@ def test_runs_are_checked_and_sweeps_override_the_file():
         gp.campaign.Run("paper_tunnel", seed=-1)
     with pytest.raises(gp.InputError, match="Run.detect_periods must be >= 1"):
         gp.campaign.Run("paper_tunnel", detect_periods=0)
+    for bad, named in [({"faults": {"stuck": 1.5}}, r"Run.faults\['stuck'\]"), ({"faults": {"delay": 1.5}}, "delay"),
+                       ({"faults": {"noise": -0.1}}, "noise"), ({"jitter": -1.0}, "Run.jitter"),
+                       ({"replan": 0.0}, "Run.replan"), ({"deadline": -1.0}, "Run.deadline"),
+                       ({"overrides": {"": 1}}, "Run.overrides")]:
+        with pytest.raises(gp.InputError, match=named):
+            gp.campaign.Run("paper_tunnel", **bad)
+    nested = gp.campaign.execute(gp.campaign.Run("paper_tunnel", overrides={"horizon.T.x": 1.0}))
+    assert nested["status"] == "error" and "horizon.T.x" in nested["error"]  # a row, not a lost batch
     row = gp.campaign.execute(gp.campaign.Run("paper_tunnel", overrides={"horizon.T": 3.0}))
     assert row["passed"] and row["energy_ratio"] == pytest.approx(1.0, abs=1e-9)
     bad = gp.campaign.execute(gp.campaign.Run("paper_tunnel", jitter=5.0, seed=2))

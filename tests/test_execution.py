@@ -1,6 +1,7 @@
 """Closed-loop missions under faults: detection of stuck and lost robots, stuck robots as
 obstacles, the infeasible re-plan path, and one seeded run per fault model."""
 
+import math
 import subprocess
 import sys
 
@@ -169,3 +170,71 @@ def test_execute_validates_its_arguments(tunnel):
         gp.execute(tunnel, replan_every=-1.0)
     with pytest.raises(gp.InputError, match="Detection.periods"):
         gp.Detection(periods=0)
+
+
+def test_when_no_robot_is_left_the_run_is_held_and_fails_naming_it_not_a_crash(tunnel, tmp_path):
+    """Every robot lost at t = 0.5 s, or every robot stuck: there is no group left to measure or
+    re-plan (the moments of no robots are undefined). The run holds, fails naming why, and the
+    command line exits 1 with one line."""
+    for faults in (gp.Faults(dropouts=((0.5, tuple(range(10))),)), gp.Faults(stuck=tuple(range(10)), stuck_at=0.5)):
+        result = gp.execute(tunnel, replan_every=0.25, faults=faults)
+        assert result.held and "no robots left" in result.hold_reason and not result.passed
+        assert {p.name for p in result.broken} >= {"robots", "target"}
+    res = subprocess.run([sys.executable, "-m", "groupplan", "track", gp.missions.path("paper_tunnel"), "--replan",
+                          "0.25", "--dropout", "0.5:0.96", "--out", tmp_path], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1 and "no robots left" in res.stderr.splitlines()[-1] and "Traceback" not in res.stderr
+
+
+def test_a_control_period_that_does_not_divide_the_knot_spacing_is_refused(tunnel):
+    """paper_tunnel's knots are 0.05 s apart: re-plans start on knots, so the control period must
+    divide that spacing (0.03 s would end the run at 2.01 s; 0.2 s has no period per knot)."""
+    for bad in (0.03, 0.2):
+        with pytest.raises(gp.InputError, match=r"control_period = .* must divide the knot spacing 0\.05"):
+            gp.execute(tunnel, control_period=bad)
+    assert gp.execute(tunnel, control_period=0.025).passed
+
+
+def test_execute_keeps_the_speed_limit_and_says_when_it_breaks(tunnel):
+    """A limit 0.1 % above the plan's fastest robot does not change the plan, and the nominal run
+    keeps it; broadcast noise 0.05 adds feedback of order K_mu x 0.05 m/s, which breaks it."""
+    plan = gp.plan(tunnel)
+    fastest = float(np.linalg.norm(plan.robot_velocities(plan.times[:-1]), axis=-1).max())
+    limited = tunnel.replace(constraints=tunnel.constraints.replace(max_speed=1.001 * fastest))
+    nominal = gp.execute(limited)
+    assert nominal.passed and "speed" in {p.name for p in nominal.promises}
+    noisy = gp.execute(limited, faults=gp.Faults(broadcast_noise=0.05, seed=0))
+    speed = next(p for p in noisy.promises if p.name == "speed")
+    assert not speed.kept and speed.worst < 0
+
+
+def test_a_missed_waypoint_breaks_the_run_although_the_target_is_reached():
+    """gather_spread's gate is a waypoint on G at t = 6 s. The plan flies through the shipped gate;
+    judged against a mission whose gate is 1 m to the side, both track and execute reach the
+    target and must fail on the waypoint (the plan does not pass the moved gate)."""
+    mission = gp.missions.load("gather_spread")
+    plan = gp.plan(mission)
+    (w,) = mission.waypoints
+    moved = mission.replace(waypoints=[gp.Waypoint(w.t, mu=w.mu + [0.0, 1.0], Sigma=w.Sigma, name=w.name)])
+    run = gp.track(moved, plan)
+    names = {p.name for p in run.broken}
+    assert names == {"waypoints"}, run.broken
+    kept = gp.track(mission, plan)
+    assert kept.passed and next(p for p in kept.promises if p.name == "waypoints").worst >= -1e-3
+
+
+@pytest.mark.slow  # s_bend with a re-plan around the stuck robot: about 5 s
+def test_a_stuck_robot_is_avoided_by_the_separation_not_only_by_its_radius():
+    """s_bend: radius 0.05 m, separation 0.35 m. The run's separation promise counts the stuck
+    robots, so the disc a stuck robot becomes must keep a robot planned clear of it (centre at
+    least disc radius + robot radius away) at the separation: radius >= 0.35 - 0.05 = 0.30 m, not
+    the robot's radius plus the 0.05 m margin (0.10 m, which allowed 0.15 m). Robot 0 is a corner
+    of the 12 x 3 grid, stuck at t = 1 s; the others re-plan around it (no wall-clock deadline:
+    the re-plan around the larger disc takes 1-2 s here, which would miss a 1 s deadline on a
+    loaded machine and leave the group paused, a different test)."""
+    mission = gp.missions.load("s_bend")
+    result = gp.execute(mission, replan_every=1.0, faults=gp.Faults(stuck=(0,), stuck_at=1.0), deadline=math.inf)
+    ((centre, radius, robot),) = result.obstacles
+    sep, r = mission.constraints.separation, mission.robot_radius
+    assert robot == 0 and radius + r >= sep - 1e-9
+    assert result.closest_pair >= sep - mission.workspace.tolerance, result
+    assert {p.name for p in result.broken} == {"robots"}  # only the declared fault
