@@ -156,19 +156,22 @@ def _faults(args, n_robots):
                   seed=args.seed)
 
 
-def _track(mission, plan, args, rep):
+def _gains(args, mission):
+    """The mission's gains with --K-mu / --k-sigma in their place where given."""
     from .behaviors import Gains
+
+    cfg = mission.tracking
+    return Gains(args.K_mu if args.K_mu is not None else cfg.K_mu,
+                 args.k_sigma if args.k_sigma is not None else cfg.k_sigma, d=2, abstraction=mission.abstraction)
+
+
+def _track(mission, plan, args, rep):
     from .tracking import track
 
-    gains = None
-    if args.K_mu is not None or args.k_sigma is not None:
-        cfg = mission.tracking
-        gains = Gains(args.K_mu if args.K_mu is not None else cfg.K_mu,
-                      args.k_sigma if args.k_sigma is not None else cfg.k_sigma, d=2, abstraction=mission.abstraction)
     t0 = time.perf_counter()
-    run = track(mission, plan, control_period=args.control_period, dt=args.dt, gains=gains,
-                faults=_faults(args, mission.n_robots), hold=args.hold, integrator=args.integrator,
-                progress=rep.fraction("tracking"))
+    run = track(mission, plan, control_period=args.control_period, dt=args.dt, gains=_gains(args, mission),
+                faults=_faults(args, mission.n_robots), hold=args.hold or "velocity",
+                integrator=args.integrator or "rk4", progress=rep.fraction("tracking"))
     rep.say(f"tracked {mission.n_robots} robots in {time.perf_counter() - t0:.1f} s (control period "
             f"{run.simulation.control_period:g} s{', exact' if run.exact else ''}): energy {run.energy:.6g} "
             f"({run.energy_ratio:.6f} of the plan), worst clearance {run.min_clearance:.4g}, robots ever outside "
@@ -213,16 +216,25 @@ def _finish(summary, report, run, args, out, label):
                for c in report.failed if not c.name.startswith("run_")] if report is not None else []) + \
              ([p.line() for p in run.broken] if run is not None else [])
     if args.json:
-        import json
-
-        print(json.dumps(summary, allow_nan=False, default=float))
+        print(_json(summary))
     elif report is not None:
         print(report.table())
     if broken:
         raise _Broken(f"{len(broken)} promise(s)/check(s) broken; first: {broken[0]}")
     if not args.json:
-        print(f"{label}; every promise kept{'; results in ' + str(out) + '/' if out is not None else ''}")
+        kept = "every promise kept" if run is not None else "not tracked (--no-track): no promise checked on a run"
+        print(f"{label}; {kept}{'; results in ' + str(out) + '/' if out is not None else ''}")
     return EXIT_OK
+
+
+def _json(summary):
+    """The summary as strict JSON (a non-finite figure, such as the energy ratio of a plan of
+    zero energy, is null)."""
+    import json
+
+    from .results import _finite
+
+    return json.dumps(_finite(summary), allow_nan=False, default=float)
 
 
 def cmd_plan(args, rep):
@@ -267,10 +279,17 @@ def cmd_execute(args, rep, mission):
     from .execution import Detection, execute
     from .results import prepare_folder, write_summary
 
+    not_here = [flag for flag, given in (("--plan", args.plan), ("--dt", args.dt is not None),
+                                         ("--hold", args.hold is not None), ("--integrator", args.integrator is not None))
+                if given]
+    if not_here:
+        raise InputError(f"{', '.join(not_here)}: not with --replan (it plans itself, and its robots hold their "
+                         f"velocity over each control period)")
     out = prepare_folder(args.out)
     rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
+    gains = _gains(args, mission)
     result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
-                     control_period=args.control_period, buffer=args.buffer,
+                     control_period=args.control_period, buffer=args.buffer, gains=gains,
                      detection=Detection(periods=args.detect_periods))
     for t, robot, kind in result.detections:
         rep.say(f"  t = {t:.4g} s: robot {robot} declared {kind}")
@@ -280,18 +299,20 @@ def cmd_execute(args, rep, mission):
     if result.rejected_broadcasts:
         rep.say(f"  {result.rejected_broadcasts} broadcasts outside G (noise) ignored by the robots")
     row = result.summary_row()
-    summary = {"problem": mission.name, "execute": {**row, "detections": [list(d) for d in result.detections],
+    summary = {"problem": mission.name, "execute": {**row, "gains": {"K_mu": gains.K_mu.tolist(),
+                                                                     "k_sigma": gains.k_sigma.tolist()},
+                                                     "detections": [list(d) for d in result.detections],
                                                      "replans": result.replans,
                                                      "promises": {p.name: p.to_dict() for p in result.promises}},
                "files": []}
     write_summary(out, summary)
     if args.json:
-        import json
-
-        print(json.dumps(summary, default=float))
+        print(_json(summary))
     if result.broken:
         raise _Broken(f"{len(result.broken)} promise(s) broken; first: {result.broken[0].line()}")
-    print(f"executed {mission.name}: every promise kept; {row['replans']} re-plans (median {row['replan_median_s']:.3f} s)")
+    if not args.json:
+        median = f" (median {row['replan_median_s']:.3f} s)" if row["replans"] else ""
+        print(f"executed {mission.name}: every promise kept; {row['replans']} re-plans{median}")
     return EXIT_OK
 
 
@@ -302,6 +323,9 @@ def cmd_track(args, rep):
     mission = load_problem(args.problem)
     if args.replan is not None:
         return cmd_execute(args, rep, mission)
+    only = [flag for flag, given in (("--buffer", args.buffer), ("--detect-periods", args.detect_periods != 1)) if given]
+    if only:
+        raise InputError(f"{', '.join(only)}: only with --replan SECONDS (re-planning under faults)")
     if not args.plan:
         raise InputError("track needs --plan DIR (a saved plan), or --replan SECONDS to plan and re-plan as it goes")
     plan, _ = _saved_plan(args, mission)
@@ -376,6 +400,9 @@ def cmd_export(args, rep):
     plan, mission = read_plan(args.plan_dir)
     if mission is None:
         raise InputError(f"{args.plan_dir}: the saved plan holds no mission to export the robots of")
+    if args.smooth is not None and args.format != "crazyswarm":
+        raise InputError(f"--smooth: only with --format crazyswarm (the {args.format} knot table is the plan's own "
+                         f"straight segments)")
     robots = _robot_list(args.robots, mission.n_robots) if args.robots else None
     out = pathlib.Path(args.out)
     if args.format == "crazyswarm":
@@ -405,14 +432,14 @@ def _tracking_options(p):
     g.add_argument("--dt", type=float, help="integration and monitoring step (default: control period / 4)")
     g.add_argument("--K-mu", dest="K_mu", type=float, help="feedback gain on the mean")
     g.add_argument("--k-sigma", dest="k_sigma", type=float, help="feedback gain on the spread")
-    g.add_argument("--hold", choices=["velocity", "group"], default="velocity", help="what robots do between broadcasts")
+    g.add_argument("--hold", choices=["velocity", "group"], help="what robots do between broadcasts (default velocity)")
     g.add_argument("--noise", type=float, default=0.0, help="std of noise on the broadcast g")
     g.add_argument("--delay", type=int, default=0, help="broadcast delay in control periods")
     g.add_argument("--stuck", type=float, default=0.0, help="fraction of robots that ignore commands")
     g.add_argument("--stuck-at", dest="stuck_at", type=float, default=0.0, help="when they start to (s)")
     g.add_argument("--dropout", action="append", metavar="TIME:FRACTION",
                    help="a fraction of the robots stops reporting at TIME (repeatable)")
-    g.add_argument("--integrator", choices=["rk4", "euler"], default="rk4", help="the robots' integrator (group hold)")
+    g.add_argument("--integrator", choices=["rk4", "euler"], help="the robots' integrator (group hold; default rk4)")
     g.add_argument("--seed", type=int, default=0, help="seed of the noise")
 
 

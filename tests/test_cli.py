@@ -232,3 +232,30 @@ def test_unwritable_output_is_bad_input(tmp_path):
 def test_version():
     res = run("--version")
     assert res.returncode == 0 and res.stdout.startswith("groupplan 0.")
+
+
+def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path):
+    """Each of these was silently ignored (or crashed with exit 4, --smooth with a knot table):
+    one line naming the option and exit 2 now."""
+    out, _ = planned
+    cases = [
+        (("export", out, "--format", "csv", "--smooth", "0.05", "--out", tmp_path / "e"), "--smooth"),
+        (("track", PAPER, "--replan", "0.25", "--dt", "0.001", "--out", tmp_path / "r"), "--dt"),
+        (("track", PAPER, "--replan", "0.25", "--plan", out, "--out", tmp_path / "r"), "--plan"),
+        (("track", PAPER, "--replan", "0.25", "--hold", "group", "--out", tmp_path / "r"), "--hold"),
+        (("track", PAPER, "--plan", out, "--buffer", "0.03", "--out", tmp_path / "t"), "--buffer"),
+        (("track", PAPER, "--plan", out, "--detect-periods", "3", "--out", tmp_path / "t"), "--detect-periods"),
+    ]
+    for args, named in cases:
+        res = run(*args)
+        assert res.returncode == 2 and named in last_line(res), (args, res.stderr)
+        assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+
+
+def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path):
+    res = run("track", PAPER, "--replan", "0.5", "--json", "--K-mu", "3", "--out", tmp_path / "r")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)  # the whole of stdout, strict JSON (no NaN, no trailing line)
+    assert summary["execute"]["passed"] and summary["execute"]["gains"] == {"K_mu": [[3.0, 0.0], [0.0, 3.0]], "k_sigma": [2.0]}
+    res = run("plan", PAPER, "--out", tmp_path / "p", "--no-track")
+    assert res.returncode == 0 and "every promise kept" not in res.stdout and "not tracked" in res.stdout
