@@ -54,76 +54,70 @@ def velocity_jumps(plan, q0=None):
 
 
 def _quintic_blend(p0, v0, v1, d):
-    """Coefficients (6, 2) of the C2 blend from the incoming line (position p0 at tau = 0,
+    """Coefficients (7, ...) of the C2 blend from the incoming line (position p0 at tau = 0,
     velocity v0) to the outgoing one (velocity v1), over tau in [0, 2d], zero acceleration at both
-    ends. Its velocity is v0 + (v1 - v0) s(tau / 2d) with s the smoothstep 10u^3 - 15u^4 + 6u^5."""
+    ends: velocity v0 + dv (10 u^3 - 15 u^4 + 6 u^5), u = tau / 2d, integrated once. Arrays of
+    any shape (..., 2) blend element by element."""
     T = 2.0 * d
     dv = v1 - v0
-    c = np.zeros((6, 2))
+    c = np.zeros((7, *np.shape(p0)))
     c[0], c[1] = p0, v0
-    # integral of dv * (10 u^3 - 15 u^4 + 6 u^5), u = tau / T
     c[4] = dv * 10 / 4 / T**3
     c[5] = dv * -15 / 5 / T**4
-    extra = dv * 6 / 6 / T**5
-    return c, extra  # the tau^6 coefficient comes separately (degree 6 <= 7)
+    c[6] = dv * 6 / 6 / T**5
+    return c
 
 
 def segments(plan, q0=None, *, robots=None, smooth=None):
-    """Per robot, its trajectory as polynomial segments: a list of ``(durations (S,), coefficients
-    (S, 8, 2))`` with ``position(tau) = sum_k c[k] tau^k`` from each segment's start.
+    """Every (selected) robot's trajectory as polynomial segments, all robots at once:
+    ``(ids (R,), durations (S,), coefficients (S, 8, R, 2))`` with
+    ``position(tau) = sum_k c[k] tau^k`` from each segment's start (the segments' durations are
+    the same for every robot).
 
     ``smooth``: the blend half-width d in seconds (at most half the shortest interval), or None
-    for the exact piecewise-linear plan.
+    for the exact piecewise-linear plan (S = K); smoothed, S = 2K - 1 (a line, then a blend
+    around each inner knot).
     """
     knots = plan.knot_positions(q0)  # (K + 1, N, 2)
-    vel = plan.robot_velocities(plan.times[:-1], q0)  # (K, N, 2)
     ids = _robots(plan, robots, knots.shape[1])
+    knots = knots[:, ids]
+    vel = plan.robot_velocities(plan.times[:-1], q0)[:, ids]  # (K, R, 2)
     h = np.diff(plan.times)
-    if smooth is not None:
-        d = float(smooth)
-        if not (0 < d <= 0.5 * h.min() * (1 + 1e-9)):
-            raise InputError(f"smooth must be a blend half-width in (0, {0.5 * h.min():g}] s (half the shortest "
-                             f"interval); got {smooth!r}")
-    out = []
-    for i in ids:
-        durs, coefs = [], []
-        if smooth is None:
-            for j in range(plan.K):
-                c = np.zeros((8, 2))
-                c[0], c[1] = knots[j, i], vel[j, i]
-                durs.append(h[j])
-                coefs.append(c)
-        else:
-            for j in range(plan.K):
-                start = plan.times[j] + (d if j else 0.0)
-                end = plan.times[j + 1] - (d if j < plan.K - 1 else 0.0)
-                c = np.zeros((8, 2))
-                c[0] = knots[j, i] + (start - plan.times[j]) * vel[j, i]
-                c[1] = vel[j, i]
-                durs.append(end - start)
-                coefs.append(c)
-                if j < plan.K - 1:  # the blend around knot j + 1
-                    p0 = knots[j + 1, i] - d * vel[j, i]
-                    c6, extra = _quintic_blend(p0, vel[j, i], vel[j + 1, i], d)
-                    c = np.zeros((8, 2))
-                    c[:6] = c6
-                    c[6] = extra
-                    durs.append(2 * d)
-                    coefs.append(c)
-        out.append((np.array(durs), np.array(coefs)))
-    return ids, out
+    K = plan.K
+    if smooth is None:
+        coefs = np.zeros((K, 8, *knots.shape[1:]))
+        coefs[:, 0], coefs[:, 1] = knots[:-1], vel
+        return ids, h, coefs
+    d = float(smooth)
+    if not (0 < d <= 0.5 * h.min() * (1 + 1e-9)):
+        raise InputError(f"smooth must be a blend half-width in (0, {0.5 * h.min():g}] s (half the shortest "
+                         f"interval); got {smooth!r}")
+    cut_in = np.r_[0.0, np.full(K - 1, d)]  # each line starts d after its knot (the first at t = 0)
+    cut_out = np.r_[np.full(K - 1, d), 0.0]  # and ends d before the next (the last at T)
+    coefs = np.zeros((2 * K - 1, 8, *knots.shape[1:]))
+    coefs[0::2, 0] = knots[:-1] + cut_in[:, None, None] * vel
+    coefs[0::2, 1] = vel
+    blend = _quintic_blend(knots[1:-1] - d * vel[:-1], vel[:-1], vel[1:], d)  # (7, K - 1, R, 2)
+    coefs[1::2, :7] = np.moveaxis(blend, 0, 1)
+    durations = np.empty(2 * K - 1)
+    durations[0::2] = h - cut_in - cut_out
+    durations[1::2] = 2 * d
+    return ids, durations, coefs
 
 
-def evaluate_segments(durations, coefficients, times):
-    """Positions (M, 2) of a piecewise polynomial at the given times (an independent evaluator
-    of the exported rows: Horner's rule on each segment)."""
+def evaluate_segments(durations, coefficients, times, *, derivative=0):
+    """Positions (M, ...) of a piecewise polynomial (coefficients (S, 8, ...)) at the given
+    times, or its ``derivative``-th derivative: Horner's rule on each segment."""
     starts = np.concatenate([[0.0], np.cumsum(durations)])
     t = np.asarray(times, dtype=float)
     j = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, len(durations) - 1)
-    tau = t - starts[j]
-    out = np.zeros((t.size, coefficients.shape[2]))
-    for k in range(coefficients.shape[1] - 1, -1, -1):
-        out = out * tau[:, None] + coefficients[j, k]
+    tau = (t - starts[j]).reshape(-1, *([1] * (coefficients.ndim - 2)))
+    c = coefficients
+    for _ in range(derivative):
+        c = c[:, 1:] * np.arange(1, c.shape[1]).reshape(1, -1, *([1] * (c.ndim - 2)))
+    out = np.zeros((t.size, *c.shape[2:]))
+    for k in range(c.shape[1] - 1, -1, -1):
+        out = out * tau + c[j, k]
     return out
 
 
@@ -142,18 +136,30 @@ class SmoothingReport:
         return dict(self.__dict__)
 
 
-def check_smoothed(plan, mission, ids, trajs, samples_per_interval=40):
+def check_smoothed(plan, mission, ids, durations, coefs, half_width, samples_per_interval=40):
     """Deviation from the plan, acceleration, free-space clearance and closest pair of smoothed
-    trajectories on a dense time grid (the planner's guarantees do not cover the blends)."""
+    trajectories on a dense time grid (the planner's guarantees do not cover the blends), plus
+    the middle of every blend (where its acceleration peaks). The selected robots are checked
+    against every robot of the mission, smoothed the same way (so exports in batches add up),
+    one instant at a time (memory O(N))."""
     from scipy.spatial import cKDTree
 
-    times = np.linspace(0.0, plan.T, plan.K * samples_per_interval + 1)
-    exact = plan.robot_positions(times, mission.q0)[:, ids]  # (M, R, 2)
-    smooth = np.stack([evaluate_segments(d, c, times) for d, c in trajs], axis=1)
-    dev = float(np.max(np.linalg.norm(smooth - exact, axis=2)))
-    clearance = min(float(mission.workspace.clearance(p, mission.robot_radius).min()) for p in smooth)
-    closest = min(float(cKDTree(p).query(p, k=2)[0][:, 1].min()) for p in smooth) if len(ids) > 1 else np.inf
-    return dev, clearance, closest
+    mids = np.cumsum(durations)[0::2][:-1] + 0.5 * durations[1::2]
+    times = np.union1d(np.linspace(0.0, plan.T, plan.K * samples_per_interval + 1), mids)
+    every = ids.size == mission.n_robots
+    all_coefs = coefs if every else segments(plan, mission.q0, smooth=half_width)[2]
+    dev, clearance, closest = 0.0, np.inf, np.inf
+    for t in times:
+        p_all = evaluate_segments(durations, all_coefs, [t])[0]  # (N, 2)
+        p = p_all if every else p_all[ids]
+        dev = max(dev, float(np.max(np.linalg.norm(p - plan.robot_positions([t], mission.q0)[0, ids], axis=1))))
+        clearance = min(clearance, float(mission.workspace.clearance(p, mission.robot_radius).min()))
+        if len(p_all) > 1:
+            dist = cKDTree(p_all).query(p, k=2)[0][:, 1]
+            closest = min(closest, float(dist.min()))
+    acc = evaluate_segments(durations, coefs, mids, derivative=2)  # (B, R, 2)
+    accel = float(np.max(np.linalg.norm(acc, axis=-1))) if acc.size else 0.0
+    return dev, accel, clearance, closest
 
 
 def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
@@ -185,16 +191,16 @@ def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
     for name, value in (("z", z), ("yaw", yaw)):
         if not np.isfinite(value):
             raise InputError(f"{name} must be finite; got {value!r}")
-    ids, trajs = segments(plan, mission.q0, robots=robots, smooth=smooth)
+    ids, durations, coefs = segments(plan, mission.q0, robots=robots, smooth=smooth)
     width = max(3, len(str(mission.n_robots - 1)))
+    table = np.zeros((len(ids), len(durations), 33))  # per robot: duration, x, y, z, yaw coefficient blocks
+    table[:, :, 0] = durations
+    table[:, :, 1:9] = np.moveaxis(coefs[:, :, :, 0], 2, 0)
+    table[:, :, 9:17] = np.moveaxis(coefs[:, :, :, 1], 2, 0)
+    table[:, :, 17] = z
+    table[:, :, 25] = yaw
     files = []
-    for i, (durs, coefs) in zip(ids, trajs):
-        rows = np.zeros((len(durs), 33))
-        rows[:, 0] = durs
-        rows[:, 1:9] = coefs[:, :, 0]
-        rows[:, 9:17] = coefs[:, :, 1]
-        rows[:, 17] = z
-        rows[:, 25] = yaw
+    for i, rows in zip(ids, table):  # the files themselves, one per robot
         name = f"robot_{i:0{width}d}.csv"
         write_atomic(out / name, lambda fh, rows=rows: np.savetxt(fh, rows, delimiter=",", fmt="%.17g",
                                                                   header=CRAZYSWARM_HEADER, comments=""))
@@ -202,8 +208,8 @@ def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
     jump, t_jump, who = velocity_jumps(plan, mission.q0)
     report = {"files": files, "max_velocity_jump": jump, "jump_t": t_jump, "jump_robot": who}
     if smooth is not None:
-        dev, clear, closest = check_smoothed(plan, mission, ids, trajs)
-        report.update(SmoothingReport(half_width=float(smooth), max_jump=jump, max_acceleration=15 / 16 * jump / smooth,
+        dev, accel, clear, closest = check_smoothed(plan, mission, ids, durations, coefs, float(smooth))
+        report.update(SmoothingReport(half_width=float(smooth), max_jump=jump, max_acceleration=accel,
                                       max_deviation=dev, min_clearance=clear, closest_pair=closest).to_dict())
     return report
 

@@ -81,7 +81,16 @@ def test_smoothing_is_c2_close_to_the_plan_and_checked(tunnel, tmp_path):
     report = gp.export.crazyswarm(plan, mission, tmp_path, smooth=d)
     jump = report["max_velocity_jump"]
     assert report["max_deviation"] <= 5 / 32 * jump * d * (1 + 1e-9)
-    assert report["max_acceleration"] == pytest.approx(15 / 16 * jump / d)
+    # the acceleration, read back from every written file with numpy's polyder: the blend's peak
+    # (15/16) |dv| / d (the smoothstep's slope 15/8 at its middle, over 2d) for the largest jump
+    peak = 0.0
+    for name in report["files"]:
+        _, rows, _ = read_crazyswarm(tmp_path / name)
+        for h, cx, cy in zip(rows[:, 0], rows[:, 1:9], rows[:, 9:17]):
+            ax, ay = (polynomial.polyval(0.5 * h, polynomial.polyder(c, 2)) for c in (cx, cy))
+            peak = max(peak, float(np.hypot(ax, ay)))
+    assert peak == pytest.approx(15 / 16 * jump / d, rel=1e-6)
+    assert report["max_acceleration"] == pytest.approx(peak, rel=1e-9)
     _, rows, _ = read_crazyswarm(tmp_path / "robot_004.csv")
     for a in (1, 9):  # x and y blocks
         c = rows[:, a:a + 8]
@@ -89,7 +98,15 @@ def test_smoothing_is_c2_close_to_the_plan_and_checked(tunnel, tmp_path):
         vel_ends = np.array([polynomial.polyval(h, polynomial.polyder(ci)) for h, ci in zip(rows[:, 0], c)])
         assert np.allclose(ends[:-1], c[1:, 0], atol=1e-9)
         assert np.allclose(vel_ends[:-1], c[1:, 1], atol=1e-7)
-    assert report["min_clearance"] > 0 and report["closest_pair"] >= mission.constraints.separation * 0.99
+    # the command line refuses a closest pair below the separation: so must this
+    assert report["min_clearance"] > 0 and report["closest_pair"] >= mission.constraints.separation
+    # a subset is checked against every robot (exports in batches add up): robot 0 alone, one of
+    # the plan's closest pair, still sees robot 1 (alone it had no pair: infinity)
+    i, j = plan.closest_pair()["pair"]
+    alone = gp.export.crazyswarm(plan, mission, tmp_path / "alone", smooth=d, robots=[i])
+    exported = gp.export.crazyswarm(plan, mission, tmp_path / "pair", smooth=d, robots=[i, j])
+    assert alone["closest_pair"] == pytest.approx(exported["closest_pair"], abs=1e-12)
+    assert alone["closest_pair"] < 1.1 * mission.constraints.separation
     with pytest.raises(gp.InputError, match="smooth must be a blend half-width"):
         gp.export.crazyswarm(plan, mission, tmp_path, smooth=1.0)
 
