@@ -55,9 +55,12 @@ def test_a_forced_period_is_checked_not_trusted(squeeze):
     recorded = min(pdist(q).min() for q in run.simulation.positions) - 0.15
     sep = next(p for p in run.promises if p.name == "separation")
     assert sep.worst <= recorded + 1e-12
-    assert sep.kept == (sep.worst >= -mission.workspace.tolerance)
-    if not sep.kept:
-        assert sep.count >= 1 and np.isfinite(sep.t) and "pairs closer than 0.15" in sep.line()
+    # this plan's closest pair is at t = T (0.15492, exact per interval), where the feedback has
+    # pulled the robots onto the target: kept, and the run's pair within 1e-6 m of the plan's
+    # (measured 2e-9; the mid-period velocity changes move the robots by O(|dv| Tc) in between)
+    closest = plan.closest_pair()
+    assert closest["t"] == pytest.approx(plan.T) and sep.kept and sep.count == 0
+    assert run.closest_pair == pytest.approx(closest["distance"], abs=1e-6)
     # a period 1.5 knot spacings long (the held velocities overshoot whole intervals) breaks it
     coarse = gp.track(mission, plan, control_period=0.1875, dt=0.1875 / 8)
     broken = {p.name for p in coarse.broken}
