@@ -27,3 +27,21 @@ def paper_q0():
 def rel(a, b):
     """Relative 2-norm difference of a from b."""
     return float(np.linalg.norm(np.asarray(a) - np.asarray(b)) / np.linalg.norm(b))
+
+
+@pytest.fixture
+def cli(capsys):
+    """The command line in this process (no interpreter start-up): ``code, stdout, stderr =
+    cli("plan", ...)``. The same main() as ``python -m groupplan``; a usage error's SystemExit is
+    its exit code. Tests of the real entry point run it as a subprocess."""
+    from groupplan.cli import main
+
+    def run(*args):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:
+            code = exc.code
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    return run

@@ -38,14 +38,13 @@ def test_bench_commands_run(which):
     (["missions", "nosuch"], "nosuch"),
     (["nosuch"], "which"),
 ])
-def test_bad_bench_arguments_are_one_line_and_exit_2(args, named):
+def test_bad_bench_arguments_are_one_line_and_exit_2(args, named, cli):
     """Refused before anything runs (no cluster started, no mission planned): one line on stderr
     naming the argument, exit 2, no traceback."""
-    res = subprocess.run([sys.executable, "-m", "groupplan", "bench", *args], capture_output=True, text=True,
-                         timeout=60)
-    assert res.returncode == 2 and res.stdout == ""
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and named in lines[0] and "Traceback" not in res.stderr
+    code, out, err = cli("bench", *args)
+    assert code == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and named in lines[0] and "Traceback" not in err
 
 
 def test_usage_errors_of_the_main_command_are_one_line():

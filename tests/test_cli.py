@@ -234,7 +234,7 @@ def test_version():
     assert res.returncode == 0 and res.stdout.startswith("groupplan 0.")
 
 
-def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path):
+def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cli):
     """Each of these was silently ignored (or crashed with exit 4, --smooth with a knot table):
     one line naming the option and exit 2 now."""
     out, _ = planned
@@ -247,9 +247,9 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path):
         (("track", PAPER, "--plan", out, "--detect-periods", "3", "--out", tmp_path / "t"), "--detect-periods"),
     ]
     for args, named in cases:
-        res = run(*args)
-        assert res.returncode == 2 and named in last_line(res), (args, res.stderr)
-        assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+        code, _, err = cli(*args)
+        assert code == 2 and named in err, (args, err)
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
 def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path):
