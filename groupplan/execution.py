@@ -40,6 +40,7 @@ from .errors import GroupPlanError, InputError
 from .geometry import Workspace
 from .mission import Mission
 from .simulate import Faults
+from .simulate.monitors import diameter
 from .planner import plan as plan_mission
 from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, control_period_for, state_error, waypoint_promise
 
@@ -321,7 +322,7 @@ class _Run:
             if c[i] < self.worst_clear:
                 self.worst_clear, self.clear_where = float(c[i]), f"robot {int(np.flatnonzero(counted)[i])} at t = {t:.4g}"
         if self.m.constraints.grouping is not None and counted.sum() >= 2:
-            wide = _diameter(qc)
+            wide = diameter(qc)
             if wide > self.widest:
                 self.widest, self.widest_where = wide, f"t = {t:.4g}"
         phys = counted | (self.frozen & self.reporting)  # the stuck ones are still there; the lost ones are not known
@@ -498,18 +499,6 @@ def _promises(mission, run, target_error, deadline):
     out.append(Promise("deadlines", missed == 0, -float(missed), 0.0, math.nan, missed,
                        f"{missed} re-plans slower than their deadline ({deadline:g} s)"))
     return out
-
-
-def _diameter(q):
-    """The largest distance between two of the robots (over their convex hull's vertices)."""
-    from scipy.spatial import ConvexHull, QhullError
-    from scipy.spatial.distance import pdist
-
-    try:
-        q = q[ConvexHull(q).vertices]
-    except (QhullError, ValueError):  # collinear or too few: every robot is a candidate
-        pass
-    return float(pdist(q).max()) if len(q) > 1 else 0.0
 
 
 def _shifted(plan, k, mission):

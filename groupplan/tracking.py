@@ -22,7 +22,7 @@ from .behaviors import Gains, Track
 from .errors import InputError
 from .mission import Mission, TrackingOptions
 from .planner import Plan
-from .simulate import Clearance, Faults, Separation, simulate
+from .simulate import Clearance, Faults, Grouping, Separation, simulate
 
 __all__ = ["TrackResult", "Promise", "track", "control_period_for", "TARGET_TOLERANCE"]
 
@@ -224,6 +224,8 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
     if sep is not None or mission.n_robots <= CLOSEST_PAIR_EVERY_STEP:
         # the closest pair is measured at every step (a promise with a separation, a figure without)
         watch.append(Separation(sep if sep is not None else 0.0, tol))
+    if mission.constraints.grouping is not None:
+        watch.append(Grouping(mission.constraints.grouping))
     bound = mission.constraints.bound
     run = simulate(mission.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step, integrator=integrator,
                    hold=hold, faults=faults, bound="invariant" if bound == "hull" else bound, record=record,
@@ -311,15 +313,11 @@ def promises(mission, result, watch, target_detail=""):
         out.append(Promise("speed", not fast.any(), float(c.max_speed - run.speed_max.max()), 0.0, math.nan,
                            int(fast.sum()), f"{int(fast.sum())} robots faster than {c.max_speed:g} (fastest "
                                             f"{run.speed_max.max():.6g})"))
-    if c.grouping is not None and run.positions.shape[1] > 1:
-        from scipy.spatial.distance import pdist
-
-        widest = np.array([pdist(q).max() for q in run.positions])
-        k = int(np.argmax(widest))
-        out.append(Promise("grouping", widest[k] <= c.grouping * (1 + 1e-6), float(c.grouping - widest[k]), 0.0,
-                           float(run.t[k]), int(np.sum(widest > c.grouping * (1 + 1e-6))),
-                           f"widest pair {widest[k]:.6g} > {c.grouping:g} (over the {run.positions.shape[1]} recorded "
-                           f"robots, at the control instants)"))
+    if c.grouping is not None:
+        wide = next(m for m in watch if isinstance(m, Grouping))
+        out.append(Promise("grouping", wide.worst >= wide.limit, wide.worst, wide.limit, wide.t_worst, wide.count,
+                           f"{wide.count} integration steps with a pair farther apart than {c.grouping:g} "
+                           f"({wide.where})"))
     lost = ~run.present
     out.append(Promise("robots", not lost.any(), -float(lost.sum()), 0.0, math.nan, int(lost.sum()),
                        f"{int(lost.sum())} robots lost (stopped reporting): {np.flatnonzero(lost)[:10].tolist()}"))

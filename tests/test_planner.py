@@ -134,6 +134,10 @@ def test_grouping_and_speed_hold_in_the_tracked_run():
     assert plan.energy > plan_loose.energy
     assert run.simulation.speed_max.max() <= 12.0 * (1 + 1e-6)
     assert run.passed and run_loose.passed
+    # the grouping promise watches every robot at every integration step: never narrower than
+    # the brute-force widest pair at the recorded control instants
+    wide = next(p for p in run.promises if p.name == "grouping")
+    assert wide.kept and 8.0 - wide.worst >= max(pdist(q).max() for q in run.simulation.positions) - 1e-12
 
 
 def test_grouping_violated_at_start_is_reported():

@@ -276,3 +276,18 @@ def test_the_geodesic_as_a_reference_is_tracked_exactly():
     assert r.energy_total == pytest.approx(geo.energy(10), rel=1e-9)
     assert np.allclose(r.g[-1], g1, atol=1e-9)
     assert geo.energy(10) == pytest.approx(gp.geodesic_energy(g0, g1, 2.0, 10, 2, "covariance"), rel=1e-14)
+
+
+def test_diameter_over_the_hull_is_the_brute_force_widest_pair():
+    """The grouping monitor's widest pair (over the convex hull's vertices) against scipy's pdist
+    over every pair: random clouds, a line (no hull), two robots, coincident robots."""
+    from scipy.spatial.distance import pdist
+
+    from groupplan.simulate.monitors import diameter
+
+    rng = np.random.default_rng(11)
+    clouds = [rng.normal(size=(n, 2)) * rng.uniform(0.1, 10, 2) for n in (3, 10, 300)]
+    clouds += [np.outer(rng.uniform(-5, 5, 50), [0.6, -0.8]) + [1.0, 2.0], np.array([[0.0, 0.0], [3.0, 4.0]]),
+               np.zeros((5, 2)), np.outer(rng.uniform(0, 1, 9), [0.0, 1.0])]
+    for q in clouds:
+        assert diameter(q) == pytest.approx(pdist(q).max(), rel=1e-12, abs=1e-15)

@@ -7,7 +7,7 @@ bound, so that a run can say which promise broke, for how many, by how much and 
 
 import numpy as np
 
-__all__ = ["Monitor", "Containment", "Clearance", "Separation"]
+__all__ = ["Monitor", "Containment", "Clearance", "Separation", "Grouping", "diameter"]
 
 
 class Monitor:
@@ -144,4 +144,43 @@ class Separation(Monitor):
         j = int(idx[i, 1])
         ga, gb = (int(ids[i]), int(ids[j])) if ids is not None else (i, j)
         self._note(t, value, f"robots {min(ga, gb)} and {max(ga, gb)}, {dist[i, 1]:.6g} apart")
+        return value
+
+
+def diameter(q):
+    """The largest distance between two of the robots q (N, d): over their convex hull's vertices
+    (O(N log N), no N x N matrix)."""
+    from scipy.spatial import ConvexHull, QhullError
+    from scipy.spatial.distance import pdist
+
+    if len(q) < 2:
+        return 0.0
+    try:
+        q = q[ConvexHull(q).vertices]
+    except (QhullError, ValueError):  # on one line (or two robots): the farthest pair is among its extremes
+        q = q[[int(np.argmin(q[:, 0])), int(np.argmax(q[:, 0])), int(np.argmin(q[:, 1])), int(np.argmax(q[:, 1]))]]
+    return float(pdist(q).max())
+
+
+class Grouping(Monitor):
+    """The widest pair of robots (every robot, every step); the promise that every pair stays
+    within ``grouping`` is broken above it by more than 1e-6 relative. Reported as grouping minus
+    the widest distance (> 0 kept)."""
+
+    name = "grouping"
+
+    def __init__(self, grouping):
+        super().__init__()
+        self.grouping = float(grouping)
+        self.limit = -1e-6 * self.grouping
+        self.steps_broken = 0
+
+    @property
+    def count(self):
+        return self.steps_broken
+
+    def __call__(self, t, q, ids):
+        value = self.grouping - diameter(q)
+        self.steps_broken += value < self.limit
+        self._note(t, value, f"widest pair {self.grouping - value:.6g} apart")
         return value
