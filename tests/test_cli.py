@@ -252,6 +252,7 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cl
         assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
+@pytest.mark.slow  # plans and tracks (or runs the command line twice): a few seconds
 def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path):
     res = run("track", PAPER, "--replan", "0.5", "--json", "--K-mu", "3", "--out", tmp_path / "r")
     assert res.returncode == 0, res.stderr

@@ -207,6 +207,7 @@ def test_execute_keeps_the_speed_limit_and_says_when_it_breaks(tunnel):
     assert not speed.kept and speed.worst < 0
 
 
+@pytest.mark.slow  # plans and tracks (or runs the command line twice): a few seconds
 def test_a_missed_waypoint_breaks_the_run_although_the_target_is_reached():
     """gather_spread's gate is a waypoint on G at t = 6 s. The plan flies through the shipped gate;
     judged against a mission whose gate is 1 m to the side, both track and execute reach the

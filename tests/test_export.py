@@ -111,6 +111,7 @@ def test_smoothing_is_c2_close_to_the_plan_and_checked(tunnel, tmp_path):
         gp.export.crazyswarm(plan, mission, tmp_path, smooth=1.0)
 
 
+@pytest.mark.slow  # plans and tracks (or runs the command line twice): a few seconds
 def test_export_command(tmp_path):
     out = tmp_path / "planned"
     res = subprocess.run([sys.executable, "-m", "groupplan", "plan", ROOT / "problems" / "paper_tunnel.toml", "--out",
