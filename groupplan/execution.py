@@ -348,8 +348,9 @@ class _Run:
         counted = ~self.declared
         if not self._group_left(t, counted):  # nothing to measure or to move: the group is held
             self._monitor(t)
+            self.measured = self.q[:0]
             return np.full(self.ab.size, np.nan)
-        qc = self.q[counted]
+        qc = self.measured = self.q[counted]  # the robots g is measured from, at t
         mu, Sigma, _ = self.ab.moments(qc)
         g = self.ab.pack(mu, Sigma)
         f = self.faults
@@ -451,7 +452,7 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
     for k in range(steps):
         gs[k] = run.period(k)
         if k in at_waypoint:
-            at_waypoint[k] = run.q[~run.declared].copy()
+            at_waypoint[k] = run.measured  # the counted robots at t = k Tc, where gs[k] was measured
     counted = ~run.declared
     run._monitor(mission.T)
     if run._group_left(mission.T, counted):

@@ -262,6 +262,8 @@ def state_error(mission, state, mu, S, q):
     Returns the distance and a line saying what was measured."""
     ab = mission.abstraction
     extent = mission.workspace.extent
+    if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(S))):
+        return math.inf, "no group state (no robots left to measure)"
     parts, detail = [0.0], []
     if state.mu is not None:
         d2 = float(np.sum((mu - state.mu) ** 2))

@@ -239,3 +239,16 @@ def test_a_stuck_robot_is_avoided_by_the_separation_not_only_by_its_radius():
     assert robot == 0 and radius + r >= sep - 1e-9
     assert result.closest_pair >= sep - mission.workspace.tolerance, result
     assert {p.name for p in result.broken} == {"robots"}  # only the declared fault
+
+
+def test_an_executed_run_is_judged_at_its_waypoints():
+    """gather_spread's gate (t = 6 s): reached by the nominal run (kept, to the target tolerance);
+    with every robot lost at t = 1 s there is no group to pass it, and the waypoint promise breaks
+    (a group state of no robots is not a pass)."""
+    mission = gp.missions.load("gather_spread")
+    nominal = gp.execute(mission, deadline=math.inf)
+    gate = next(p for p in nominal.promises if p.name == "waypoints")
+    assert nominal.passed and gate.kept and gate.worst >= -1e-9
+    gone = gp.execute(mission, faults=gp.Faults(dropouts=((1.0, tuple(range(mission.n_robots))),)))
+    gate = next(p for p in gone.promises if p.name == "waypoints")
+    assert not gate.kept and "no group state" in gate.detail and gone.held
