@@ -241,6 +241,7 @@ def test_a_stuck_robot_is_avoided_by_the_separation_not_only_by_its_radius():
     assert {p.name for p in result.broken} == {"robots"}  # only the declared fault
 
 
+@pytest.mark.slow  # plans and executes gather_spread twice: a few seconds
 def test_an_executed_run_is_judged_at_its_waypoints():
     """gather_spread's gate (t = 6 s): reached by the nominal run (kept, to the target tolerance);
     with every robot lost at t = 1 s there is no group to pass it, and the waypoint promise breaks
