@@ -10,8 +10,8 @@ seed, what to vary), and :func:`execute` is a pure function of it: every random 
 robots are stuck, when, the noise, the start's jitter) comes from the seed, so any row can be
 replayed alone, ``gp.campaign.execute(gp.campaign.Run(**row["run"]))``, and gives the same
 figures (with re-planning, up to the wall clock: a re-plan that misses its deadline on a loaded
-machine changes the run; ``deadline=math.inf`` makes such a run independent of it). The batch runs on dask.distributed (a LocalCluster of processes by default, or the
-scheduler at ``scheduler``); the results are gathered into one list of rows, in the order of the
+machine changes the run; ``deadline=math.inf`` makes such a run independent of it). The batch
+runs on dask.distributed (a LocalCluster of processes by default, or the scheduler at ``scheduler``); the results are gathered into one list of rows, in the order of the
 runs. To use a cluster: start ``dask scheduler`` on one machine and ``dask worker tcp://HOST:8786``
 on the others (each with groupplan installed), then pass ``scheduler="tcp://HOST:8786"`` (or
 ``groupplan bench faults --scheduler tcp://HOST:8786``).
@@ -205,7 +205,8 @@ def run_all(runs, *, scheduler=None, workers=2, local=False, progress=None):
     except ImportError as exc:
         raise MissingDependencyError(
             f"campaigns run on dask.distributed, which is not installed ({exc}): "
-            f"pip install \"groupplan[campaign]\", or from Python run_all(..., local=True) runs them one by one in this process") from None
+            f"pip install \"groupplan[campaign]\", or from Python run_all(..., local=True) runs them one by one "
+            f"in this process") from None
     cluster = None
     if scheduler is None:
         # silence_logs: the workers' shutdown chatter (a heartbeat to a scheduler already closing);

@@ -256,10 +256,11 @@ def _target_error(mission, run):
 
 
 def state_error(mission, state, mu, S, q):
-    """Distance of a group state (mu and the spread S, as ``unpack`` gives them) and its robots q from a target or waypoint, relative to
-    the workspace's size: the 2-Wasserstein distance between the two states (mean and spread
-    together, in length units), or how far the farthest robot is outside the state's region.
-    Returns the distance and a line saying what was measured."""
+    """Distance of a group state (mu and the spread S, as ``unpack`` gives them) and its robots q
+    from a target or waypoint, relative to the workspace's size: the 2-Wasserstein distance
+    between the two states (mean and spread together, in length units), or how far the farthest
+    robot is outside the state's region. Returns the distance and a line saying what was measured
+    (infinite, and said so, when there is no group state)."""
     ab = mission.abstraction
     extent = mission.workspace.extent
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(S))):
