@@ -280,6 +280,9 @@ def bench_large(n=1_000_000, *, seconds=2.0, control_period=0.01, end_to_end=Tru
                           record=np.linspace(0, n - 1, 1000).astype(int), snapshots=0,
                           monitors=[Clearance(mission.workspace, mission.robot_radius, n)])
 
+    t0 = time.perf_counter()
+    loop().period(0)  # loads (or, the first time on a machine, compiles) the kernels: once a process
+    t_first = time.perf_counter() - t0
     run = loop()
     t0 = time.perf_counter()
     for k in range(steps):
@@ -289,12 +292,20 @@ def bench_large(n=1_000_000, *, seconds=2.0, control_period=0.01, end_to_end=Tru
     t_copy = median_time(lambda: np.copyto(buf, mission.q0))
     print(f"\nN = {n}: {steps} closed-loop steps (control period {control_period:g} s, velocity hold, monitors: "
           f"containment and free-space clearance)", file=out)
+    print(f"  first step of the process     {t_first * 1e3:8.1f} ms   (compiled kernels: "
+          f"{'used, loaded or compiled once' if run.compiled else 'not used'})", file=out)
     print(f"  numpy copy of the positions   {t_copy * 1e3:8.3f} ms", file=out)
     print(f"  one closed-loop step          {per_step * 1e3:8.3f} ms   {per_step / t_copy:6.1f}x copy (mean of "
           f"{steps})", file=out)
-    for part in ("node", "law", "integrator", "monitors", "recorder"):
+    parts = {"node": "node (moments, broadcast)", "law": "law" + (" + integrator + containment" if run.compiled
+                                                                   else ""),
+             "integrator": "integrator", "monitors": "monitors" + (" (clearance)" if run.compiled else ""),
+             "recorder": "recorder"}
+    for part, label in parts.items():
+        if part == "integrator" and run.compiled:
+            continue  # fused into the law's pass
         share = run.timers.get(part, 0.0) / steps
-        print(f"    {part:<12}                {share * 1e3:8.3f} ms   {share / t_copy:6.1f}x copy", file=out)
+        print(f"    {label:<40} {share * 1e3:8.3f} ms   {share / t_copy:6.1f}x copy", file=out)
     tracemalloc.start()
     run = loop()
     base = tracemalloc.get_traced_memory()[0]
@@ -303,11 +314,19 @@ def bench_large(n=1_000_000, *, seconds=2.0, control_period=0.01, end_to_end=Tru
         run.period(k)
     peak = tracemalloc.get_traced_memory()[1] - base
     tracemalloc.stop()
-    print(f"  peak memory of the run (numpy allocations, tracemalloc): {peak / 2**20:.0f} MiB = "
+    print(f"  peak memory of the run (numpy allocations, tracemalloc; the kernels' own scratch, "
+          f"{_kernel_scratch(n) / 2**10:.0f} KiB, is outside its view): {peak / 2**20:.0f} MiB = "
           f"{peak / mission.q0.nbytes:.1f}x the positions array ({mission.q0.nbytes / 2**20:.0f} MiB)", file=out)
     rows.update(copy_s=t_copy, step_s=per_step, step_over_copy=per_step / t_copy,
                 breakdown={k: v / steps for k, v in run.timers.items()}, peak_over_positions=peak / mission.q0.nbytes)
     return rows
+
+
+def _kernel_scratch(n):
+    """Bytes the compiled step kernels allocate (six block buffers), whatever N."""
+    from . import _fast
+
+    return 8 * 6 * _fast.BLOCK if _fast.available(n) else 0
 
 
 FAULT_MODELS = {"stuck 20 %": {"stuck": 0.2}, "lost 30 %": {"lost": 0.3},

@@ -14,6 +14,7 @@ loops run over the few edges of a polygon, never over robots.
 import math
 import numpy as np
 
+from . import _fast
 from ._validate import as_array, as_real
 from .errors import InputError
 
@@ -394,6 +395,27 @@ class Workspace:
         whole. Evaluated in chunks of robots that stay in cache (about 2x faster at N = 10^6)."""
         q = np.asarray(q, dtype=float)
         out = np.empty(q.shape[0])
+        if (q.ndim == 2 and q.shape[1] == 2 and q.flags.c_contiguous and _fast.available(q.shape[0])
+                and np.isfinite(q).all()):
+            _fast.cells_clearance(q, *self._planes, out)  # the same formula, one compiled pass
+        else:
+            self._cells_clearance(q, out)
+        for o in self.obstacles:
+            np.minimum(out, o.distance(q), out=out)
+        out -= robot_radius
+        return out
+
+    @property
+    def _planes(self):
+        """The free cells' edges as rows ``(a_x, a_y, b)`` (E, 3), cell k's at ``starts[k]:starts[k+1]``."""
+        if getattr(self, "_planes_cache", None) is None:
+            cells = self.free_cells
+            planes = np.concatenate([np.column_stack([c.A, c.b]) for c in cells]).astype(float)
+            starts = np.cumsum([0] + [len(c.b) for c in cells]).astype(np.int64)
+            self._planes_cache = (np.ascontiguousarray(planes), starts)
+        return self._planes_cache
+
+    def _cells_clearance(self, q, out):
         cells = [(c.A.tolist(), c.b.tolist()) for c in self.free_cells]
         for a in range(0, q.shape[0], CLEARANCE_CHUNK):
             x, y = q[a:a + CLEARANCE_CHUNK, 0], q[a:a + CLEARANCE_CHUNK, 1]
@@ -407,10 +429,6 @@ class Workspace:
                     cur = s if cur is None else np.minimum(cur, s, out=cur)
                 best = cur if best is None else np.maximum(best, cur, out=best)
             out[a:a + CLEARANCE_CHUNK] = best
-        for o in self.obstacles:
-            np.minimum(out, o.distance(q), out=out)
-        out -= robot_radius
-        return out
 
     def segments_clearance(self, p0, p1, robot_radius=0.0):
         """Exact check of straight segments p0 -> p1 (N, 2) against the free space.

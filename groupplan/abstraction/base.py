@@ -222,13 +222,29 @@ class Abstraction(ABC):
     def jacobian(self, q):
         """Tangent map dphi(q), (n, N*d): rows in group-vector order, columns x1, y1, x2, ..."""
 
-    @abstractmethod
     def realised_velocity(self, dev, u):
         """``dphi(q) u`` from the deviations ``dev = q - mu`` and robot velocities u (N, d)."""
+        from .._kernels import cross_moments, row_mean
+
+        M = cross_moments(np.ascontiguousarray(dev), np.ascontiguousarray(u)) / dev.shape[0]
+        return self.velocity_from_cross(row_mean(u), M)
 
     @abstractmethod
+    def velocity_from_cross(self, mean_u, M):
+        """``dphi(q) u`` from the robots' mean velocity and ``M = (q - mu)^T u / N`` (d, d)."""
+
+    @abstractmethod
+    def whitening(self, Sigma):
+        """(d, d) matrix W with the containment quantity ``m_i = |W (q_i - mu)|^2``."""
+
     def normalised_spread(self, q, mu, Sigma):
-        """Per-robot quantity whose maximum the containment bounds limit, (N,)."""
+        """Per-robot quantity whose maximum the containment bounds limit, (N,):
+        ``|W (q_i - mu)|^2`` with W from :meth:`whitening` (one paired-row pass, one norm pass)."""
+        from .._kernels import affine_rows, row_norms2
+
+        W = self.whitening(Sigma)
+        q = np.ascontiguousarray(q, dtype=float)
+        return row_norms2(affine_rows(q, W.T, -(mu @ W.T)))
 
     # ------------------------------------------------------------------ the decoupled law
     @abstractmethod

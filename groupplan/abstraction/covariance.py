@@ -163,21 +163,12 @@ class Covariance(Abstraction):
             J[row, :, k] += dev[:, j]
         return J.reshape(self.size, n_rob * d) / n_rob
 
-    def realised_velocity(self, dev, u):
-        from .._kernels import cross_moments, row_mean
+    def velocity_from_cross(self, mean_u, M):
+        return self.pack(mean_u, M + M.T)
 
-        M = cross_moments(np.ascontiguousarray(dev), np.ascontiguousarray(u)) / dev.shape[0]
-        return self.pack(row_mean(u), M + M.T)
-
-    def normalised_spread(self, q, mu, Sigma):
-        from .._kernels import affine_rows, row_norms2
-
-        # whiten the deviations, w_i = L^{-1} (q_i - mu) with Sigma = L L^T: m_i = |w_i|^2. One fast
-        # paired-row pass for w and one matrix-vector product for the squared norms
-        L_inv = np.linalg.inv(np.linalg.cholesky(Sigma))
-        q = np.ascontiguousarray(q, dtype=float)
-        w = affine_rows(q, L_inv.T, -(mu @ L_inv.T))
-        return row_norms2(w)
+    def whitening(self, Sigma):
+        # w_i = L^{-1} (q_i - mu) with Sigma = L L^T: m_i = |w_i|^2 (a sum of squares, never negative)
+        return np.linalg.inv(np.linalg.cholesky(Sigma))
 
     def gain(self, mu, S, g_dot, *, method="auto"):
         check_choice(method, LAW_METHODS, "method")

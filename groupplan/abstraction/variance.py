@@ -61,16 +61,11 @@ class Variance(Abstraction):
         J[d] = 2.0 * dev
         return J.reshape(self.size, n_rob * d) / n_rob
 
-    def realised_velocity(self, dev, u):
-        from .._kernels import row_mean
+    def velocity_from_cross(self, mean_u, M):
+        return np.concatenate([mean_u, [2.0 * float(np.trace(M))]])
 
-        return np.concatenate([row_mean(u), [2.0 * float(np.dot(dev.ravel(), u.ravel())) / dev.shape[0]]])
-
-    def normalised_spread(self, q, mu, Sigma):
-        from .._kernels import affine_rows, row_norms2
-
-        q = np.ascontiguousarray(q, dtype=float)
-        return row_norms2(affine_rows(q, np.eye(self.dim), -mu)) / np.trace(Sigma)
+    def whitening(self, Sigma):
+        return np.eye(self.dim) / np.sqrt(np.trace(Sigma))
 
     def gain(self, mu, S, g_dot, *, method="auto"):
         check_choice(method, LAW_METHODS, "method")

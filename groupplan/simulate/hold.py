@@ -15,6 +15,7 @@ until the next broadcast:
 
 import numpy as np
 
+from .. import _fast
 from .._kernels import affine_rows
 from .._validate import check_choice
 from ..errors import SimulationError
@@ -46,11 +47,26 @@ class VelocityHold:
 
     def __init__(self, abstraction, integrator=None, method="auto"):
         self.abstraction, self.method = abstraction, method
+        self._u = None  # the compiled path's velocity buffer, reused from period to period
 
-    def prepare(self, t, t_b, g_b, cmd_b, q_moving):
+    def _affine(self, t, t_b, g_b, cmd_b):
+        """``(A, c)`` of the velocities ``u_i = q_i A + c`` every robot computes at t."""
         mu, S = _state_at(self.abstraction, g_b, cmd_b, t - t_b, t)
         mu_dot, A = self.abstraction.gain(mu, S, cmd_b, method=self.method)
-        return _HeldVelocity(affine_rows(q_moving, A, mu_dot - mu @ A))
+        return A, mu_dot - mu @ A
+
+    def prepare(self, t, t_b, g_b, cmd_b, q_moving):
+        return _HeldVelocity(affine_rows(q_moving, *self._affine(t, t_b, g_b, cmd_b)))
+
+    def step_compiled(self, t, t_b, g_b, cmd_b, q, mu_q, W, containment, h, speed2_max, keep):
+        """The first step of a control period for every robot (d = 2, N large) by the compiled
+        kernel, in place: the velocities as :meth:`prepare`, the containment form about the robots'
+        own moments (whitening W, :class:`~groupplan.simulate.Containment`), their speeds and the
+        move; ``keep``: the velocities are kept (in a reused buffer) for the period's later steps."""
+        A, c = self._affine(t, t_b, g_b, cmd_b)
+        if keep and (self._u is None or self._u.shape != q.shape):
+            self._u = np.empty_like(q)
+        return _CompiledHeldVelocity(q, A, c, mu_q, W, containment, h, speed2_max, self._u if keep else None)
 
 
 class _HeldVelocity:
@@ -73,6 +89,18 @@ class _HeldVelocity:
         out += q_moving
         self.moved = h * self.top
         return out, h * self.power
+
+
+class _CompiledHeldVelocity:
+    def __init__(self, q, A, c, mu_q, W, containment, h, speed2_max, u):
+        self.u, self.containment = u, containment
+        out = _fast.held_step(q, A, c, mu_q, W, containment.bound, containment.outside, h, speed2_max, u)
+        self.worst, self.at, self.power, top2, self.mean_u, self.cross = out
+        self.top = float(np.sqrt(top2))
+
+    def substep(self, q, mu_q, W, h):
+        """A later step of the period: ``(worst normalised spread, its robot)`` before the move."""
+        return _fast.held_substep(q, self.u, mu_q, W, self.containment.bound, self.containment.outside, h)
 
 
 class GroupHold:

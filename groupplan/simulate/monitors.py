@@ -57,23 +57,36 @@ class Containment(Monitor):
         m = self.abstraction.normalised_spread(q, mu, Sigma)
         worst = int(np.argmax(m))
         value = 1.0 - np.sqrt(m[worst] / self.rho)
-        if m[worst] > self.rho * (1 - 2 * self.limit):  # only then find who is outside
-            bad = m > self.rho * (1 - 2 * self.limit)
+        if m[worst] > self.bound:  # only then find who is outside
+            bad = m > self.bound
             self.outside[ids[bad] if ids is not None else bad] = True
         self._note(t, value, f"robot {int(ids[worst]) if ids is not None else worst}")
         return value
 
+    @property
+    def bound(self):
+        """The normalised spread above which a robot counts as outside."""
+        return self.rho * (1 - 2 * self.limit)
+
+    def record(self, t, worst, robot):
+        """The margin from a measurement made elsewhere (the compiled step, which marks the robots
+        outside in :attr:`outside` itself): the largest normalised spread and its robot."""
+        value = 1.0 - np.sqrt(worst / self.rho)
+        self._note(t, value, f"robot {robot}")
+        return value
 
 class Clearance(Monitor):
     """Every robot's clearance from the free space's boundary (exact distances); robots ever
     outside. The promise is broken below ``-tolerance`` (1e-9 of the workspace's size).
 
     Incremental and exact where it matters: a robot's clearance changes by at most how far it
-    moved (the distance to a boundary is 1-Lipschitz), so after an exact evaluation every robot's
-    value minus the farthest any robot has moved since is a lower bound. Each step only the robots
-    whose bound is within ``band`` of the boundary (2 % of the workspace's size) are evaluated
-    again; everyone is re-evaluated once the accumulated displacement reaches half the band. The
-    worst value is therefore exact whenever it is below the band (and a lower bound above it).
+    moved (the distance to a boundary is 1-Lipschitz). After an exact evaluation of every robot,
+    only those within ``1.5 band`` of the boundary (``band`` = 2 % of the workspace's size) are
+    evaluated again each step; every other robot's clearance is at least its value then minus
+    the farthest any robot has moved since, which stays above ``band`` until everyone is
+    evaluated again (once the accumulated displacement reaches half the band). The worst value
+    is therefore exact whenever it is below the band (a lower bound above it), and no robot can
+    leave the free space unseen.
     """
 
     name = "free space"
@@ -84,7 +97,7 @@ class Clearance(Monitor):
         self.limit = -workspace.tolerance
         self.outside = np.zeros(n_robots, bool)
         self.band = 0.02 * workspace.extent
-        self._exact, self._since = None, 0.0
+        self._near, self._rest, self._n, self._since = None, np.inf, -1, 0.0
 
     @property
     def count(self):
@@ -94,24 +107,29 @@ class Clearance(Monitor):
         self._since += float(displacement)
 
     def __call__(self, t, q, ids):
-        fresh = ids is not None or self._exact is None or self._exact.size != q.shape[0] or \
-            self._since >= 0.5 * self.band
-        if fresh:
-            c = self.workspace.clearance(q, self.radius)
-            if ids is None:
-                self._exact, self._since = c.copy(), 0.0
+        if ids is not None or self._near is None or self._n != q.shape[0] or self._since >= 0.5 * self.band:
+            c = self.workspace.clearance(q, self.radius)  # every robot, exactly
+            at = int(np.argmin(c))
+            worst = float(c[at])
+            if ids is None:  # remember who is near the boundary, and how far the others are
+                near = c < 1.5 * self.band
+                self._near, self._n, self._since = np.flatnonzero(near), q.shape[0], 0.0
+                far = np.flatnonzero(~near)
+                self._rest_at = int(far[np.argmin(c[far])]) if far.size else -1
+                self._rest = float(c[self._rest_at]) if far.size else np.inf
+            bad = np.flatnonzero(c < self.limit)
         else:
-            c = self._exact - self._since
-            near = np.flatnonzero(c < self.band)
-            if near.size:
-                c[near] = self.workspace.clearance(q[near], self.radius)
-        worst = int(np.argmin(c))
-        bad = c < self.limit
-        if bad.any():
+            c = self.workspace.clearance(q[self._near], self.radius)
+            k = int(np.argmin(c)) if c.size else -1
+            worst = float(c[k]) if c.size else np.inf
+            at = int(self._near[k]) if c.size else -1
+            if self._rest - self._since < worst:  # a lower bound (> band) for the robots not near
+                worst, at = self._rest - self._since, self._rest_at
+            bad = self._near[c < self.limit]
+        if bad.size:
             self.outside[ids[bad] if ids is not None else bad] = True
-        self._note(t, float(c[worst]), f"robot {int(ids[worst]) if ids is not None else worst} at "
-                                       f"{np.round(q[worst], 4).tolist()}")
-        return float(c[worst])
+        self._note(t, worst, f"robot {int(ids[at]) if ids is not None else at} at {np.round(q[at], 4).tolist()}")
+        return worst
 
 
 class Separation(Monitor):

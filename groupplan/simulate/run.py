@@ -16,11 +16,12 @@ import time
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import _fast
 from .._validate import as_positions, as_positive, check_choice
 from ..abstraction import BOUND_MODES, LAW_METHODS, as_abstraction, containment_rho
 from ..errors import DegenerateConfigurationError, InputError, SimulationError
 from .faults import Faults
-from .hold import hold_of
+from .hold import VelocityHold, hold_of
 from .integrators import integrator_of
 from .monitors import Containment
 from .result import SimulationResult
@@ -40,13 +41,17 @@ class GroupNode:
         self.rng = np.random.default_rng(faults.seed)
         self.history = []
 
-    def measure(self, t, q, present, where):
-        """``(q_present, mu, Sigma, deviations)``; raises :class:`SimulationError` on an invalid state."""
+    def measure(self, t, q, present, where, compiled=False):
+        """``(q_present, mu, Sigma, deviations)``; raises :class:`SimulationError` on an invalid state.
+        ``compiled``: every robot present, moments by the compiled kernel and no deviations (None)."""
         ab = self.abstraction
-        qa = q if present.all() else q[present]
+        qa = q if compiled or present.all() else q[present]
         if qa.shape[0] < ab.dim + 1:
             raise SimulationError(f"t = {t:.6g}: only {qa.shape[0]} robots left, need >= {ab.dim + 1}")
-        mu, Sigma, dev = ab.moments(qa)
+        if compiled:
+            (mu, Sigma), dev = _fast.moments(qa), None
+        else:
+            mu, Sigma, dev = ab.moments(qa)
         if not (np.isfinite(mu).all() and np.isfinite(Sigma).all()) or np.trace(Sigma) > 1e30:
             raise SimulationError(f"t = {t:.6g}: robot positions blew up (non-finite or > 1e15) {where}")
         try:
@@ -227,13 +232,20 @@ class ClosedLoop:
         self.energy = 0.0
         self.rho = rho
         self._every = np.arange(n_rob)
+        #: Every robot present and moving, velocity hold, d = 2, N >= _fast.MIN_ROBOTS: the compiled
+        #: kernels take the step (same formulas, one pass per job; tests compare both paths).
+        self.compiled = (isinstance(holder, VelocityHold) and q.dtype == np.float64 and q.flags.c_contiguous
+                         and _fast.available(n_rob, d))
         #: Seconds spent in each part of the loop: node, law, integrator, monitors, recorder.
         self.timers = {}
 
-    def _watch(self, s, tau, qa, mu, Sigma):
+    def _watch(self, s, tau, qa, mu, Sigma, containment=True):
+        """The monitors and the recorder at step s, before the robots move (the containment
+        margin too, unless the compiled step measures it)."""
         t0 = time.perf_counter()
         idx = None if qa.shape[0] == self.q.shape[0] else self._every[self.present]
-        self.rec.margin[s] = self.containment.measure(tau, qa, idx, mu, Sigma)
+        if containment:
+            self.rec.margin[s] = self.containment.measure(tau, qa, idx, mu, Sigma)
         for m in self.monitors:
             self.monitor_values[m.name][s] = m(tau, qa, idx)
         self._time("monitors", t0)
@@ -248,6 +260,18 @@ class ClosedLoop:
         if not self.stuck_now.any() and self.stuck.any() and t >= self.faults.stuck_at - 1e-12 * self.Tc:
             self.stuck_now = self.stuck
 
+    def _broadcast(self, k, t, compiled):
+        """Measure g at t, broadcast it (with the faults) and record it."""
+        t0 = time.perf_counter()
+        qa, mu, Sigma, dev = self.node.measure(t, self.q, self.present, "at the group node", compiled=compiled)
+        t_b, g_b, cmd_b = self.node.broadcast(t, self.ab.pack(mu, Sigma))
+        self._time("node", t0)
+        t0 = time.perf_counter()
+        self.rec.control(k, self.ab.pack(mu, Sigma), self.q)
+        self.rec.g_broadcast[k], self.rec.g_dot_cmd[k] = g_b, cmd_b
+        self._time("recorder", t0)
+        return qa, mu, Sigma, dev, (t_b, g_b, cmd_b)
+
     def period(self, k):
         """One control period: measure, broadcast, and move the robots by the hold for n_sub steps."""
         ab, rec, node, h = self.ab, self.rec, self.node, self.h
@@ -255,16 +279,11 @@ class ClosedLoop:
         self._faults_at(t)
         moving = self.present & ~self.stuck_now
         all_move = moving.all()
+        if self.compiled and all_move:
+            return self._period_compiled(k, t)
+        qa, mu, Sigma, dev, received = self._broadcast(k, t, False)
         t0 = time.perf_counter()
-        qa, mu, Sigma, dev = node.measure(t, self.q, self.present, "at the group node")
-        t_b, g_b, cmd_b = node.broadcast(t, ab.pack(mu, Sigma))
-        self._time("node", t0)
-        t0 = time.perf_counter()
-        rec.control(k, ab.pack(mu, Sigma), self.q)
-        rec.g_broadcast[k], rec.g_dot_cmd[k] = g_b, cmd_b
-        self._time("recorder", t0)
-        t0 = time.perf_counter()
-        motion = self.holder.prepare(t, t_b, g_b, cmd_b, self.q if all_move else self.q[moving])
+        motion = self.holder.prepare(t, *received, self.q if all_move else self.q[moving])
         if all_move:  # every robot present and moving: no masks, no copies
             u = motion.velocities(self.q, t)
         else:
@@ -293,6 +312,41 @@ class ClosedLoop:
                 rec.speed2_max[moving] = np.maximum(rec.speed2_max[moving], motion.speed2)
                 self.q[moving] = q_next
             self._time("integrator", t0)
+        rec.energy[k + 1] = self.energy
+
+    def _period_compiled(self, k, t):
+        """:meth:`period` with every robot present and moving under the velocity hold at large N:
+        the moments, and then the containment form, the law's velocities, their realised group
+        velocity, every robot's speed and the move, each in one compiled pass over the robots
+        (:mod:`groupplan._fast`: the same formulas; tests compare the two paths)."""
+        ab, rec, h = self.ab, self.rec, self.h
+        qa, mu, Sigma, _, received = self._broadcast(k, t, True)
+        motion = None
+        for j in range(self.n_sub):
+            s, tau = k * self.n_sub + j, t + j * h
+            if j:
+                t0 = time.perf_counter()
+                qa, mu, Sigma, _ = self.node.measure(tau, self.q, self.present, "during the control period",
+                                                     compiled=True)
+                self._time("node", t0)
+            self._watch(s, tau, qa, mu, Sigma, containment=False)
+            t0 = time.perf_counter()
+            W = ab.whitening(Sigma)
+            if motion is None:
+                motion = self.holder.step_compiled(t, *received, self.q, mu, W, self.containment, h, rec.speed2_max,
+                                                   self.n_sub > 1)
+                rec.g_dot_realised[k] = ab.velocity_from_cross(motion.mean_u, motion.cross)
+                worst, at = motion.worst, motion.at
+            else:
+                worst, at = motion.substep(self.q, mu, W, h)
+            self.energy += h * motion.power
+            self._time("law", t0)
+            t0 = time.perf_counter()
+            rec.margin[s] = self.containment.record(tau, worst, at)
+            rec.speed[s] = motion.top
+            for m in self.monitors:
+                m.moved(h * motion.top)
+            self._time("monitors", t0)
         rec.energy[k + 1] = self.energy
 
     def _time(self, part, t0):
