@@ -178,3 +178,33 @@ def test_runs_fall_back_to_numpy_without_numba(monkeypatch):
     monkeypatch.setattr(_fast, "_kernels", None)
     monkeypatch.setattr(_fast, "_failed", ImportError("no numba"))
     assert not _fast.available(10**6)
+
+
+def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere():
+    """The incremental free-space monitor against brute force at every step: robots drift towards
+    and through the walls; the monitor's worst value equals the exact minimum whenever that is
+    below the band, is a lower bound otherwise, and it counts exactly the robots ever outside."""
+    ws = gp.missions.load("s_bend").workspace
+    rng = np.random.default_rng(11)
+    cell = ws.free_cells[0]
+    lo, hi = cell.vertices.min(axis=0), cell.vertices.max(axis=0)
+    q = rng.uniform(lo, hi, size=(4000, 2))
+    q = q[ws.clearance(q, 0.1) > 0]
+    monitor = Clearance(ws, 0.1, len(q))
+    ever_out = np.zeros(len(q), bool)
+    drift = rng.normal(size=2)
+    checked_exact = 0
+    for step in range(120):
+        exact = ws.clearance(q, 0.1)
+        ever_out |= exact < monitor.limit
+        value = monitor(step * 0.01, q, None)
+        if exact.min() < monitor.band:
+            assert value == pytest.approx(exact.min(), rel=0, abs=1e-12)
+            checked_exact += 1
+        else:
+            assert value <= exact.min() + 1e-12
+        move = 0.004 * ws.extent * (drift + 0.3 * rng.normal(size=q.shape))
+        q = q + move
+        monitor.moved(np.sqrt((move ** 2).sum(axis=1)).max())
+    assert checked_exact > 50 and ever_out.sum() > 0
+    assert np.array_equal(monitor.outside, ever_out)
