@@ -181,8 +181,8 @@ def test_runs_fall_back_to_numpy_without_numba(monkeypatch):
 
 
 def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere():
-    """The incremental free-space monitor against brute force at every step: robots drift towards
-    and through the walls; the monitor's worst value equals the exact minimum whenever that is
+    """The incremental free-space monitor against brute force at every step: robots fly in their
+    own directions towards and through the walls; the monitor's worst value equals the exact minimum whenever that is
     below the band, is a lower bound otherwise, and it counts exactly the robots ever outside."""
     ws = gp.missions.load("s_bend").workspace
     rng = np.random.default_rng(11)
@@ -192,9 +192,9 @@ def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere
     q = q[ws.clearance(q, 0.1) > 0]
     monitor = Clearance(ws, 0.1, len(q))
     ever_out = np.zeros(len(q), bool)
-    drift = rng.normal(size=2)
+    velocity = rng.normal(size=q.shape)  # each robot its own: far ones can overtake near ones
     checked_exact = 0
-    for step in range(120):
+    for step in range(300):
         exact = ws.clearance(q, 0.1)
         ever_out |= exact < monitor.limit
         value = monitor(step * 0.01, q, None)
@@ -203,8 +203,27 @@ def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere
             checked_exact += 1
         else:
             assert value <= exact.min() + 1e-12
-        move = 0.004 * ws.extent * (drift + 0.3 * rng.normal(size=q.shape))
+        move = 0.001 * ws.extent * velocity  # several steps between full evaluations
         q = q + move
         monitor.moved(np.sqrt((move ** 2).sum(axis=1)).max())
-    assert checked_exact > 50 and ever_out.sum() > 0
+    assert checked_exact > 100 and ever_out.sum() > 0
     assert np.array_equal(monitor.outside, ever_out)
+
+
+def test_the_free_space_monitor_sees_the_fastest_robot_leave():
+    """The worst case of the incremental monitor: the fastest robot starts beyond the near set
+    (clearance 1.6 band) and flies straight out of the free space, while the others sit near the
+    wall. It moves 0.1 band a step, so half a band (the re-evaluation trigger) is only reached on
+    the fifth step; it must still be seen the moment it is out, with its exact clearance."""
+    ws = gp.Workspace([[0.0, 100.0], [0.0, 100.0]])
+    band = 0.02 * ws.extent
+    q = np.array([[50.0, 0.3 * band], [60.0, 0.4 * band], [20.0, 1.6 * band], [50.0, 50.0]])
+    monitor = Clearance(ws, 0.0, len(q))
+    for step in range(25):
+        exact = ws.clearance(q, 0.0)
+        value = monitor(step * 0.01, q, None)
+        if exact.min() < band:
+            assert value == pytest.approx(exact.min(), rel=0, abs=1e-12)
+        q[2, 1] -= 0.1 * band  # only robot 2 moves
+        monitor.moved(0.1 * band)
+    assert exact[2] < 0 and np.flatnonzero(monitor.outside).tolist() == [2]
