@@ -243,15 +243,32 @@ class _Run:
         # of it as the robots have now (never less than the mission's own separation)
         c, q = m.constraints, self.q[counted]
         changes = {}
+        if self.buffer:
+            # the clearance buffer likewise: as much of it as the robots have now, each robot from
+            # the walls and the group (its hull, which the plan keeps on one side of each obstacle)
+            # from every obstacle
+            changes["robot_radius"] = self.true_radius + min(0.5 * self.buffer, max(0.0, self._room(workspace, q)))
         if self.buffer and c.separation is not None:
             from scipy.spatial import cKDTree
 
             l_min = float(cKDTree(q).query(q, k=2)[0][:, 1].min())
             true_sep = c.separation - self.buffer
-            changes = {"robot_radius": self.true_radius,
-                       "constraints": c.replace(separation=max(true_sep, min(c.separation, l_min - 1e-9)))}
+            changes["constraints"] = c.replace(separation=max(true_sep, min(c.separation, l_min - 1e-9)))
         return m.replace(robots=q, T=T_left, workspace=workspace, waypoints=waypoints,
                          solver=m.solver.replace(intervals=K_left), name=f"{m.name} (t = {t:.3g})", **changes)
+
+    def _room(self, workspace, q):
+        """How much more than the true radius the counted robots q have now: the smallest clearance
+        of a robot (walls and obstacles) and of their hull from each obstacle, less a hair."""
+        from .planner.enclosure import hull_of
+        from .planner.precheck import convex_gap
+
+        room = float(workspace.clearance(q, self.true_radius).min())
+        if workspace.obstacles:
+            mu = q.mean(axis=0)
+            hull = hull_of(q - mu)[0] + mu
+            room = min(room, min(convex_gap(hull, o) for o in workspace.obstacles) - self.true_radius)
+        return room - 1e-6 * workspace.extent
 
     def _replan(self, t, reason):
         from .planner import GroupOCP
@@ -359,9 +376,12 @@ class _Run:
         self.history.append((g_meas, cmd))
         g_b, cmd_b = self.history[max(0, len(self.history) - 1 - f.delay)]
         del self.history[: max(0, len(self.history) - 1 - f.delay)]
-        mu_b, S_b = self.ab.unpack(g_b + f.delay * self.Tc * cmd_b)  # extrapolated to now
+        g_now = g_b + f.delay * self.Tc * cmd_b  # extrapolated to now
+        mu_b, S_b = self.ab.unpack(g_now)
         if not self.ab.spread_valid(S_b)[0]:
             mu_b, S_b = self.ab.unpack(g_b)
+        elif f.delay and f.predict:  # the robots hold the plan and a clock: its command now, at the prediction
+            cmd_b = self._command(t, g_now)
         if self.ab.spread_valid(S_b)[0]:
             self.last_valid = (mu_b, S_b, cmd_b)
         else:  # noise took the broadcast outside G: the robots keep the last one they could use
@@ -404,8 +424,10 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
     detection : Detection, optional, keyword-only
     buffer : float, keyword-only
         Plan (and re-plan) with the separation and the robots' diameter this much larger than the
-        mission's (m): room for measurement noise and delay. The promises are checked against the
-        mission's own values.
+        mission's (m): room for measurement noise and delay (the clearance from walls and
+        obstacles grows by half of it). A re-plan asks for as much of the buffer as the robots
+        have at its start, never less than the mission's own values, against which the promises
+        are checked.
     deadline : float, optional, keyword-only
         Wall-clock seconds a re-plan may take before it is a missed deadline (the old plan stays
         in force). Default: the re-planning period (one knot spacing without scheduled re-plans).

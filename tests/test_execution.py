@@ -253,3 +253,17 @@ def test_an_executed_run_is_judged_at_its_waypoints():
     gone = gp.execute(mission, faults=gp.Faults(dropouts=((1.0, tuple(range(mission.n_robots))),)))
     gate = next(p for p in gone.promises if p.name == "waypoints")
     assert not gate.kept and "no group state" in gate.detail and gone.held
+
+
+@pytest.mark.slow
+def test_noise_and_delay_keep_obstacle_field_in_free_space():
+    """The campaign's noise + delay model on obstacle_field (seed 0, re-planning every 0.5 s with
+    0.05 m of buffer, re-plans never late): every robot stays in the free space and the group
+    reaches its target. Before, the robots left it by 6 cm: the delayed command kept the old
+    velocity past the plan's turns around the obstacles (now predicted to the robots' time), and
+    every re-plan dropped the buffer's 2.5 cm from the walls and obstacles (now kept, as much of it
+    as the robots have at the re-plan)."""
+    row = gp.campaign.execute(gp.campaign.Run("obstacle_field", seed=0, faults={"noise": 0.02, "delay": 3},
+                                              replan=0.5, buffer=0.05, deadline=math.inf))
+    assert row["safe"] and row["reached"], row
+    assert row["min_clearance"] > 0.01

@@ -127,3 +127,21 @@ def test_track_refuses_what_it_cannot_track(tunnel):
         gp.track(mission, failed)
     with pytest.raises(gp.InputError, match="plan must be a groupplan.Plan"):
         gp.track(mission, None)
+
+
+def test_a_delayed_broadcast_is_predicted_to_the_robots_time(tunnel):
+    """Robots that hold the plan and a clock predict a 3-period-old g to their own time and
+    evaluate the plan's command there: the feed-forward is current and only the measurement is
+    late. Applied as received instead, the command keeps the old velocity for 3 periods after
+    each change of the plan's (piecewise-constant) velocity: the paper tunnel then misses its
+    target (1.0e-3 of the workspace's size against a tolerance of 1e-3); predicted, it lands 80x
+    closer. Both runs are the same except for Faults.predict."""
+    mission, plan = tunnel
+    late = gp.track(mission, plan, faults=gp.Faults(delay=3, predict=False), snapshots=0)
+    predicted = gp.track(mission, plan, faults=gp.Faults(delay=3), snapshots=0)
+    assert "target" in [p.name for p in late.broken]
+    assert "target" not in [p.name for p in predicted.broken]
+    assert predicted.target_error < 0.05 * late.target_error
+    assert gp.Faults(delay=3).predict and gp.Faults.from_dict(gp.Faults(delay=3, predict=False).to_dict()).predict is False
+    with pytest.raises(gp.InputError, match="faults.predict"):
+        gp.track(mission, plan, faults=gp.Faults(delay=3, predict="yes"), snapshots=0)

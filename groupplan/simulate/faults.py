@@ -21,6 +21,12 @@ class Faults:
         (group-vector units: length for mu, length^2 for the covariance entries).
     delay : int
         The broadcast computed at period k reaches the robots at period k + delay.
+    predict : bool
+        With a delay, the robots (which hold the behaviour, e.g. the plan, and a clock) predict
+        the delayed g to their own time along its broadcast velocity and evaluate the behaviour
+        there: the plan's feed-forward is current and only the measurement is late (default).
+        False: the delayed command is applied as received, a step late at every change of the
+        plan's velocity (measured: 5.5 cm outside the obstacles of obstacle_field at 3 periods).
     stuck : sequence of int
         Robots that ignore every command (u = 0); they still count in g.
     stuck_at : float
@@ -38,6 +44,7 @@ class Faults:
 
     broadcast_noise: float = 0.0
     delay: int = 0
+    predict: bool = True
     stuck: tuple = ()
     stuck_at: float = 0.0
     dropouts: tuple = ()
@@ -56,6 +63,8 @@ class Faults:
         as_positive(self.broadcast_noise, "faults.broadcast_noise", allow_zero=True)
         if isinstance(self.delay, bool) or not isinstance(self.delay, (int, np.integer)) or self.delay < 0:
             raise InputError(f"faults.delay must be a whole number of control periods >= 0; got {self.delay!r}")
+        if not isinstance(self.predict, (bool, np.bool_)):
+            raise InputError(f"faults.predict must be true or false; got {self.predict!r}")
         as_positive(self.initial_scale, "faults.initial_scale")
         as_positive(self.stuck_at, "faults.stuck_at", allow_zero=True)
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
@@ -90,7 +99,7 @@ class Faults:
         return q
 
     def to_dict(self):
-        return {"broadcast_noise": float(self.broadcast_noise), "delay": int(self.delay),
+        return {"broadcast_noise": float(self.broadcast_noise), "delay": int(self.delay), "predict": bool(self.predict),
                 "stuck": [int(i) for i in self.stuck], "stuck_at": float(self.stuck_at),
                 "dropouts": [[float(t), [int(i) for i in ids]] for t, ids in self.dropouts],
                 "initial_offset": None if self.initial_offset is None else list(map(float, self.initial_offset)),
@@ -98,7 +107,8 @@ class Faults:
 
     @classmethod
     def from_dict(cls, data):
-        return cls(broadcast_noise=data["broadcast_noise"], delay=data["delay"], stuck=tuple(data["stuck"]),
+        return cls(broadcast_noise=data["broadcast_noise"], delay=data["delay"], predict=data.get("predict", True),
+                   stuck=tuple(data["stuck"]),
                    stuck_at=data.get("stuck_at", 0.0),
                    dropouts=tuple((t, tuple(ids)) for t, ids in data["dropouts"]),
                    initial_offset=data["initial_offset"], initial_scale=data["initial_scale"], seed=data["seed"])

@@ -61,7 +61,10 @@ class GroupNode:
         return qa, mu, Sigma, dev
 
     def broadcast(self, t, g):
-        """``(t_b, g_b, cmd_b)``: what the robots receive at t (noisy, delayed)."""
+        """``(t_b, g_b, cmd_b)``: what the robots act on at t. Noisy and delayed; with
+        ``faults.predict`` a delayed g is predicted to t along its broadcast velocity and the
+        behaviour evaluated there (t_b = t), as robots that hold the plan and a clock do. A
+        prediction outside G is not used (the broadcast is extrapolated as received)."""
         f = self.faults
         g_meas = g + (self.rng.normal(scale=f.broadcast_noise, size=g.size) if f.broadcast_noise else 0.0)
         cmd = np.asarray(self.behavior(t, g_meas), dtype=float)
@@ -69,9 +72,15 @@ class GroupNode:
             raise SimulationError(f"t = {t:.6g}: behaviour returned {cmd.tolist()}, expected {g.size} finite numbers")
         self.history.append((t, g_meas, cmd))
         keep = len(self.history) - 1 - f.delay
-        out = self.history[max(0, keep)]
+        t_b, g_b, cmd_b = self.history[max(0, keep)]
         del self.history[: max(0, keep)]
-        return out
+        if f.predict and t_b < t:  # the robots predict g to now and evaluate the behaviour there
+            g_now = g_b + (t - t_b) * cmd_b
+            if self.abstraction.spread_valid(self.abstraction.unpack(g_now)[1])[0]:
+                cmd_now = np.asarray(self.behavior(t, g_now), dtype=float)
+                if cmd_now.shape == cmd_b.shape and np.isfinite(cmd_now).all():
+                    return t, g_now, cmd_now
+        return t_b, g_b, cmd_b
 
 
 class Recorder:
