@@ -152,8 +152,10 @@ def _faults(args, n_robots):
             raise InputError(f"--{name.replace('_', '-')} must be a finite non-negative number; got {value}")
     if args.delay < 0:
         raise InputError(f"--delay must be a whole number of control periods >= 0; got {args.delay}")
-    return Faults(broadcast_noise=args.noise, delay=args.delay, stuck=stuck, stuck_at=args.stuck_at, dropouts=dropouts,
-                  seed=args.seed)
+    if not args.predict and not args.delay:
+        raise InputError("--no-predict applies to a delayed broadcast only: give --delay PERIODS too")
+    return Faults(broadcast_noise=args.noise, delay=args.delay, predict=args.predict, stuck=stuck, stuck_at=args.stuck_at,
+                  dropouts=dropouts, seed=args.seed)
 
 
 def _gains(args, mission):
@@ -435,6 +437,9 @@ def _tracking_options(p):
     g.add_argument("--hold", choices=["velocity", "group"], help="what robots do between broadcasts (default velocity)")
     g.add_argument("--noise", type=float, default=0.0, help="std of noise on the broadcast g")
     g.add_argument("--delay", type=int, default=0, help="broadcast delay in control periods")
+    g.add_argument("--no-predict", dest="predict", action="store_false",
+                   help="apply a delayed broadcast's command as received (default: the robots predict it to their "
+                        "own time and evaluate the plan there)")
     g.add_argument("--stuck", type=float, default=0.0, help="fraction of robots that ignore commands")
     g.add_argument("--stuck-at", dest="stuck_at", type=float, default=0.0, help="when they start to (s)")
     g.add_argument("--dropout", action="append", metavar="TIME:FRACTION",

@@ -245,6 +245,7 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cl
         (("track", PAPER, "--replan", "0.25", "--hold", "group", "--out", tmp_path / "r"), "--hold"),
         (("track", PAPER, "--plan", out, "--buffer", "0.03", "--out", tmp_path / "t"), "--buffer"),
         (("track", PAPER, "--plan", out, "--detect-periods", "3", "--out", tmp_path / "t"), "--detect-periods"),
+        (("track", PAPER, "--plan", out, "--no-predict", "--out", tmp_path / "t"), "--no-predict"),
     ]
     for args, named in cases:
         code, _, err = cli(*args)
@@ -260,3 +261,14 @@ def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path
     assert summary["execute"]["passed"] and summary["execute"]["gains"] == {"K_mu": [[3.0, 0.0], [0.0, 3.0]], "k_sigma": [2.0]}
     res = run("plan", PAPER, "--out", tmp_path / "p", "--no-track")
     assert res.returncode == 0 and "every promise kept" not in res.stdout and "not tracked" in res.stdout
+
+
+def test_no_predict_applies_a_delayed_command_as_received(planned, tmp_path, cli):
+    """--no-predict reaches the run: with a 3-period delay the paper tunnel's robots, applying the
+    late command as received, miss the target (exit 1, named); predicted (the default) they reach it
+    (the promises that still break, the separation without a buffer, are the same in both)."""
+    out, _ = planned
+    code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "3", "--no-predict", "--out", tmp_path / "late")
+    assert code == 1 and "target broken" in stdout + stderr
+    code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "3", "--out", tmp_path / "predicted")
+    assert code == 1 and "target broken" not in stdout + stderr and "separation broken" in stdout + stderr
