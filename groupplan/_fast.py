@@ -4,11 +4,11 @@ A closed-loop step with numpy is a dozen whole-array operations (moments, deviat
 velocities, their squared norms, the containment form, the move, the speed record), each a pass
 over memory with its own temporary: 28x a copy of the positions at N = 10^6. The same
 arithmetic as fused loops over blocks of rows, compiled by numba (:mod:`groupplan._compiled`),
-allocates nothing of size N and reads the positions three times: 5-6x a copy on one core
+allocates nothing of size N and reads the positions three times: 6-8x a copy on one core
 (``groupplan bench large``). numba is used because it turns exactly these loops into machine
 code without a C build; it is imported only when a run has :data:`MIN_ROBOTS` robots or more,
-and the kernels are compiled once per machine (a few seconds) and loaded from numba's disk
-cache afterwards.
+and the kernels are compiled once per machine (about 2 s) and loaded from numba's disk cache
+afterwards (about 50 ms).
 
 The kernels are the numpy path's formulas, row by row; the numpy path stays the reference and
 the path for small N, d = 3, absent or stuck robots and the group hold. Tests run both paths on
