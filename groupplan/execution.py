@@ -253,7 +253,10 @@ class _Run:
 
             l_min = float(cKDTree(q).query(q, k=2)[0][:, 1].min())
             true_sep = c.separation - self.buffer
-            changes["constraints"] = c.replace(separation=max(true_sep, min(c.separation, l_min - 1e-9)))
+            sep = max(true_sep, min(c.separation, l_min - 1e-9))
+            changes["constraints"] = c.replace(separation=sep)
+            # robots that may come as close as sep are at most sep / 2 in radius (a mission's rule)
+            changes["robot_radius"] = max(self.true_radius, min(changes["robot_radius"], 0.5 * sep))
         return m.replace(robots=q, T=T_left, workspace=workspace, waypoints=waypoints,
                          solver=m.solver.replace(intervals=K_left), name=f"{m.name} (t = {t:.3g})", **changes)
 

@@ -267,3 +267,26 @@ def test_noise_and_delay_keep_obstacle_field_in_free_space():
                                               replan=0.5, buffer=0.05, deadline=math.inf))
     assert row["safe"] and row["reached"], row
     assert row["min_clearance"] > 0.01
+
+
+def test_a_re_plan_of_robots_closer_than_the_buffer_is_a_valid_mission(tunnel):
+    """A re-plan asks for as much of the buffer as the robots have. When the closest pair has less
+    than the buffered separation, the re-plan's separation drops towards the mission's own, and
+    the buffered robot radius must drop with it (a mission refuses a separation below two radii):
+    the paper tunnel's separation is exactly two radii, so its re-plans failed with 'must be >= 2
+    robot_radius' whenever noise had brought two robots within separation + buffer."""
+    from groupplan.execution import Detection, _Run
+    from groupplan.planner import plan as plan_mission
+
+    c = tunnel.constraints
+    planned = tunnel.replace(robot_radius=tunnel.robot_radius + 0.015, constraints=c.replace(separation=c.separation + 0.03))
+    plan = plan_mission(planned)
+    run = _Run(planned, plan, gp.Faults(), 0.01, gp.Gains(2.0, 2.0, abstraction=tunnel.abstraction), Detection(), 25,
+               math.inf)
+    run.true_radius, run.buffer = tunnel.robot_radius, 0.03
+    run.q = run.q.copy()
+    run.q[1] = run.q[0] + [0.21, 0.0]  # closer than 0.23 (separation + buffer), farther than 0.2
+    rest = run._remaining(0.0)
+    assert rest.constraints.separation == pytest.approx(0.21, abs=1e-8)
+    assert 2 * rest.robot_radius <= rest.constraints.separation
+    assert rest.robot_radius >= tunnel.robot_radius
