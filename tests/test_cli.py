@@ -263,6 +263,7 @@ def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path
     assert res.returncode == 0 and "every promise kept" not in res.stdout and "not tracked" in res.stdout
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_no_predict_applies_a_delayed_command_as_received(planned, tmp_path, cli):
     """--no-predict reaches the run: with a 3-period delay the paper tunnel's robots, applying the
     late command as received, miss the target (exit 1, named); predicted (the default) they reach it

@@ -30,6 +30,7 @@ def test_paper_tunnel(tmp_path):
     assert (tmp_path / "paper_tunnel.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_stabilize(tmp_path):
     rows = load("stabilize").run(tmp_path, runs=3)
     for r in rows:
@@ -48,6 +49,7 @@ def test_track_ellipse(tmp_path):
     assert (tmp_path / "track_ellipse.png").exists() and (tmp_path / "track_ellipse_g.png").exists()
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_faults():
     rows = load("faults").run()
     assert rows["stuck 20%"]["error"] <= 1e-4

@@ -28,6 +28,7 @@ def test_nothing_is_detected_without_faults_and_the_rest_of_the_plan_is_reproduc
     assert result.energy / result.nominal_energy == pytest.approx(1.0, abs=1e-9)
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_no_false_detection_under_noise_and_delay(tunnel):
     """Broadcast noise 0.02 and a 3-period delay make the robots' velocities differ from what the
     node expects, but not by the detection threshold: nobody is declared stuck or lost."""
@@ -37,6 +38,7 @@ def test_no_false_detection_under_noise_and_delay(tunnel):
         assert result.detections == []
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_a_robot_stuck_from_the_start_is_declared_after_the_set_number_of_periods(tunnel):
     for periods in (1, 3):
         result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(9,)),
@@ -153,6 +155,7 @@ def test_one_seeded_run_per_fault_model_is_safe_and_on_target(faults, seed):
     assert row["safe"] and row["reached"], row
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_a_broadcast_that_noise_takes_outside_g_is_ignored_not_a_crash(tunnel):
     """At the tunnel the variance falls to about 0.03 m^2; broadcast noise 0.3 makes it negative in
     many periods. Such a broadcast is no group state (eq. 34 needs sigma > 0): the robots keep the
@@ -172,6 +175,7 @@ def test_execute_validates_its_arguments(tunnel):
         gp.Detection(periods=0)
 
 
+@pytest.mark.slow  # executes or tracks whole runs: over a second
 def test_when_no_robot_is_left_the_run_is_held_and_fails_naming_it_not_a_crash(tunnel, tmp_path):
     """Every robot lost at t = 0.5 s, or every robot stuck: there is no group left to measure or
     re-plan (the moments of no robots are undefined). The run holds, fails naming why, and the
