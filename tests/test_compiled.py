@@ -173,11 +173,18 @@ def test_a_closed_loop_run_is_the_same_on_both_paths(small_swarm, monkeypatch, n
     assert np.allclose(fast.snapshots, ref.snapshots, equal_nan=True)
 
 
-def test_runs_fall_back_to_numpy_without_numba(monkeypatch):
-    """A broken numba install is not fatal: the numpy path runs (and says nothing: same results)."""
+def test_runs_fall_back_to_numpy_without_numba(small_swarm, monkeypatch):
+    """A broken numba install is not fatal: a run that would use the kernels takes the numpy path
+    and gives the numpy path's result."""
+    mission, plan = small_swarm
+    monkeypatch.setattr(_fast, "MIN_ROBOTS", 10**18)
+    _, ref = _closed_loop(mission, plan, 1, steps=10)
+    monkeypatch.setattr(_fast, "MIN_ROBOTS", 0)
     monkeypatch.setattr(_fast, "_kernels", None)
     monkeypatch.setattr(_fast, "_failed", ImportError("no numba"))
     assert not _fast.available(10**6)
+    loop, res = _closed_loop(mission, plan, 1, steps=10)
+    assert not loop.compiled and np.array_equal(res.q_final, ref.q_final) and np.array_equal(res.margin, ref.margin)
 
 
 def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere():

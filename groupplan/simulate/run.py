@@ -67,20 +67,22 @@ class GroupNode:
         prediction outside G is not used (the broadcast is extrapolated as received)."""
         f = self.faults
         g_meas = g + (self.rng.normal(scale=f.broadcast_noise, size=g.size) if f.broadcast_noise else 0.0)
-        cmd = np.asarray(self.behavior(t, g_meas), dtype=float)
-        if cmd.shape != (g.size,) or not np.isfinite(cmd).all():
-            raise SimulationError(f"t = {t:.6g}: behaviour returned {cmd.tolist()}, expected {g.size} finite numbers")
-        self.history.append((t, g_meas, cmd))
+        self.history.append((t, g_meas, self._command(t, g_meas)))
         keep = len(self.history) - 1 - f.delay
         t_b, g_b, cmd_b = self.history[max(0, keep)]
         del self.history[: max(0, keep)]
         if f.predict and t_b < t:  # the robots predict g to now and evaluate the behaviour there
             g_now = g_b + (t - t_b) * cmd_b
             if self.abstraction.spread_valid(self.abstraction.unpack(g_now)[1])[0]:
-                cmd_now = np.asarray(self.behavior(t, g_now), dtype=float)
-                if cmd_now.shape == cmd_b.shape and np.isfinite(cmd_now).all():
-                    return t, g_now, cmd_now
+                return t, g_now, self._command(t, g_now)
         return t_b, g_b, cmd_b
+
+    def _command(self, t, g):
+        """The behaviour's command at (t, g); raises :class:`SimulationError` unless it is finite."""
+        cmd = np.asarray(self.behavior(t, g), dtype=float)
+        if cmd.shape != (g.size,) or not np.isfinite(cmd).all():
+            raise SimulationError(f"t = {t:.6g}: behaviour returned {cmd.tolist()}, expected {g.size} finite numbers")
+        return cmd
 
 
 class Recorder:
