@@ -406,9 +406,80 @@ def test_separation_is_certified_for_every_pair_at_every_t():
     assert plan.margins["separation (every pair, every t)"]["min"] >= -1e-9
 
 
+def _hull_rows_of(plan, mission):
+    """Independent of the program: every hull vertex of the start, moved by the plan's maps, against
+    its interval's cell at both knots; returns the least ``b - a . x - robot_radius``."""
+    from scipy.spatial import ConvexHull
+
+    dev = mission.q0 - mission.q0.mean(axis=0)
+    hull = dev[ConvexHull(dev).vertices]
+    cells = mission.workspace.free_cells
+    worst = np.inf
+    for j in range(plan.K):
+        cell = cells[plan.cells[j]]
+        for k in (j, j + 1):
+            x = plan.mu[k] + hull @ plan.Phi[k].T
+            worst = min(worst, float(np.min(cell.b[None] - x @ cell.A.T)) - mission.robot_radius)
+    return worst
+
+
+@pytest.mark.parametrize("width", [1, 2])
+def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, width):
+    """The program holds only a few hull vertices per row group (a cell face, an interval's speed)
+    and checks the rest after each solve. Here the first slots are made the least binding vertices
+    (the warm start would pick the right ones), so the rounds must find and swap in the binding
+    ones: with one or two held vertices the plan equals the one with every vertex held (rel 1e-6 in
+    energy; 1e-4 in the maps and means: at an optimum the energy is flat to first order, so a solver
+    tolerance of 1e-8 pins the variables to about its square root), and the reported corridor and
+    speed margins are the least over every vertex, computed here from the plan alone."""
+    import groupplan.planner.enclosure as enclosure
+
+    mission = gp.load_problem(PROBLEMS / "s_bend.toml")
+    mission = mission.replace(solver=mission.solver.replace(intervals=40),
+                              constraints=mission.constraints.replace(max_speed=9.0))
+    monkeypatch.setattr(enclosure, "VERTEX_SLOTS", 64)  # capped at the hull's slots: every vertex
+    full = gp.GroupOCP(mission).solve()
+    monkeypatch.setattr(enclosure, "VERTEX_SLOTS", width)
+    choose = enclosure.HullEnclosure.slot_values
+    calls = []
+
+    def worst_first(self, rows, hull):
+        calls.append(1)
+        return choose(self, -rows if len(calls) == 1 else rows, hull)
+
+    monkeypatch.setattr(enclosure.HullEnclosure, "slot_values", worst_first)
+    few = gp.GroupOCP(mission).solve()
+    assert few.info["solves"] >= 2  # the first slots did not hold
+    assert few.success and few.energy == pytest.approx(full.energy, rel=1e-6)
+    assert np.abs(few.Phi - full.Phi).max() < 1e-4 and np.abs(few.mu - full.mu).max() < 1e-4
+    independent = _hull_rows_of(few, mission)
+    assert independent >= -1e-9
+    # the margin is relative to the robot radius plus the built-in safety (1e-7 of the workspace)
+    assert few.margins["corridor"]["min"] == pytest.approx(independent - 1e-7 * mission.workspace.extent, abs=1e-9)
+    dev = mission.q0 - mission.q0.mean(axis=0)
+    v = (np.diff(few.mu, axis=0)[:, None, :] + np.einsum("kij,nj->kni", np.diff(few.Phi, axis=0), dev)) / np.diff(few.times)[:, None, None]
+    fastest = float(np.sqrt(np.einsum("kni,kni->kn", v, v)).max())
+    assert fastest <= 9.0 * (1 + 1e-8)
+    assert few.margins["speed"]["min"] == pytest.approx(full.margins["speed"]["min"], abs=1e-6)
+
+
+def test_a_re_solve_takes_its_pairs_from_the_motion_it_starts_at():
+    """gather_spread re-solved from a slightly perturbed start: the pairs held at the knots are the
+    closest along the previous plan (where IPOPT starts), so one solve certifies the separation,
+    and the plan equals a fresh plan of the perturbed mission (rel 1e-6)."""
+    mission = gp.load_problem(PROBLEMS / "gather_spread.toml")
+    ocp = gp.GroupOCP(mission)
+    ocp.solve()
+    q = mission.q0 + np.random.default_rng(3).normal(scale=1e-3, size=mission.q0.shape)
+    again = ocp.solve(start=q)
+    assert again.info["solves"] == 1 and not again.info["rebuilt"]
+    assert again.margins["separation (every pair, every t)"]["min"] >= -1e-9
+    assert again.energy == pytest.approx(gp.plan(mission.replace(robots=q)).energy, rel=1e-6)
+
+
 @pytest.mark.slow  # three solves of a 40-robot mission with obstacles: about 3 s
 def test_a_separation_the_rounds_cannot_certify_is_no_plan(monkeypatch):
-    """obstacle_field squeezes 40 robots so that more pairs bind than the first program's 32 slots
+    """obstacle_field squeezes 40 robots so that more pairs bind than the first program's pair slots
     hold: after one round (the budget, cut here to 1) its closest pair over the intervals comes
     to about 0.05 m, 0.15 m under the 0.2 m separation. That is no plan (SolverError naming the separation
     and the shortfall), not an 'inaccurate' success; a shortfall within the stated slack is
@@ -419,7 +490,7 @@ def test_a_separation_the_rounds_cannot_certify_is_no_plan(monkeypatch):
 
     mission = gp.missions.load("obstacle_field")
     mission = mission.replace(solver=mission.solver.replace(intervals=10))
-    monkeypatch.setattr(ocp_module, "SEPARATION_ROUNDS", 1)
+    monkeypatch.setattr(ocp_module, "ROUNDS", 1)
     ocp = gp.GroupOCP(mission)  # built once, solved three times from the geodesic
     with pytest.raises(gp.SolverError, match=r"separation: .* closer than 0\.2") as info:
         ocp.solve()

@@ -18,10 +18,13 @@ Both give each method the same shape: rows that must be >= 0.
 
 import numpy as np
 
-__all__ = ["HullEnclosure", "EllipseEnclosure", "hull_of", "MAX_HULL_VERTICES"]
+__all__ = ["HullEnclosure", "EllipseEnclosure", "hull_of", "MAX_HULL_VERTICES", "VERTEX_SLOTS"]
 
 #: Largest hull used as is; above, an outer polygon with this many vertices.
 MAX_HULL_VERTICES = 32
+#: Hull vertices the program holds per group of rows (a face, a separating line, a speed); the
+#: others are checked after each solve and swapped in when they bind.
+VERTEX_SLOTS = 3
 
 
 def hull_of(dev, max_vertices=MAX_HULL_VERTICES):
@@ -62,15 +65,51 @@ def _outer_polygon(verts, count):
 
 
 class HullEnclosure:
-    """The robots' convex hull (exact): its vertices move with the affine map."""
+    """The robots' convex hull (exact): its vertices move with the affine map.
+
+    Every condition "each hull vertex satisfies a row" (a cell face, the group side of an
+    obstacle's separating line, the speed of an interval) is one *group* of rows. The program
+    holds only ``width`` vertices of each group, as parameters (``hull_slots``); the full rows,
+    one per vertex, are a separate function (:meth:`full_rows`) evaluated after each solve, and
+    :meth:`slot_values` puts each group's most binding vertices into its slots. A solution that
+    satisfies every full row solves the full program (a relaxation's optimum that is feasible
+    for the full program is its optimum), so the plan is the one with every vertex constrained,
+    at a fraction of the rows: a face is met first by one vertex, or two along a parallel edge.
+    """
 
     name = "hull"
 
-    def __init__(self, slots):
+    def __init__(self, slots, width=VERTEX_SLOTS):
         self.slots = int(slots)
+        self.width = min(int(width), self.slots)
 
     def declare(self, nlp):
         self.V = nlp.param("hull", 2, self.slots)
+        self._syms, self._faces, self._speeds, self._tags = [], [], [], []
+
+    def finish(self, nlp):
+        """Declare the vertex slots of every group (after every row is built)."""
+        import casadi as ca
+
+        self.groups = len(self._tags)
+        if self.groups:
+            nlp.param_of("hull_slots", ca.vertcat(*[ca.vec(W) for W in self._syms]))
+        kind = np.array([t[2] for t in self._tags], dtype=bool) if self._tags else np.zeros(0, bool)
+        self._face_rows, self._speed_rows = np.flatnonzero(~kind), np.flatnonzero(kind)
+        faces = self._faces
+        self._face_k = np.array([f[0] for f in faces], dtype=int)
+        self._face_a = np.array([f[1] for f in faces], dtype=float).reshape(-1, 2)
+        self._face_c = np.array([f[2] - f[3] for f in faces], dtype=float)
+        self._speed_j = np.array([s[0] for s in self._speeds], dtype=int)
+        self._speed_f = np.array([s[1] for s in self._speeds], dtype=float)
+
+    def _slots(self, groups, tag, speed=False):
+        import casadi as ca
+
+        W = ca.SX.sym(f"hull_slots_{len(self._syms)}", 2, groups * self.width)
+        self._syms.append(W)
+        self._tags.extend([(tag[0], tag[1], speed)] * groups)
+        return W
 
     def values(self, start):
         """Hull vertices padded with the mean (a point inside the hull: its rows never bind)."""
@@ -78,27 +117,65 @@ class HullEnclosure:
         V[:, :len(start.hull)] = start.hull.T
         return {"hull": V}
 
-    def points(self, ocp, k):
+    def full_rows(self, mu, Phi, h, hull):
+        """Every group's row at every hull vertex, (groups, slots), for the motion (mu (K + 1, 2),
+        Phi (K + 1, 2, 2), interval h) and the hull (2, slots): what the program holds in part."""
+        out = np.empty((self.groups, self.slots))
+        k = self._face_k
+        pts = mu[k][:, None, :] + np.einsum("gij,jh->ghi", Phi[k], hull)
+        out[self._face_rows] = self._face_c[:, None] - np.einsum("gi,ghi->gh", self._face_a, pts)
+        j = self._speed_j
+        step = (mu[j + 1] - mu[j])[:, None, :] + np.einsum("gij,jh->ghi", Phi[j + 1] - Phi[j], hull)
+        out[self._speed_rows] = (self._speed_f * h)[:, None] ** 2 - np.einsum("ghi,ghi->gh", step, step)
+        return out
+
+    def slot_values(self, full, hull):
+        """Each group's ``width`` most binding vertices (smallest full rows), flat as the
+        ``hull_slots`` parameter; ``full`` (groups, slots) are the full rows, ``hull`` (2, slots)."""
+        pick = np.argsort(full, axis=1, kind="stable")[:, :self.width]
+        return hull.T[pick].ravel()
+
+    def margins(self, full):
+        """``{family: (values, wheres)}`` of the full rows (groups, slots): each group's least row."""
+        out = {}
+        for value, (family, where, _) in zip(full.min(axis=1).tolist(), self._tags):
+            v, w = out.setdefault(family, ([], []))
+            v.append(value)
+            w.append(where)
+        return {k: (np.asarray(v), w) for k, (v, w) in out.items()}
+
+    def inside(self, ocp, k, A, b, margin, tag):
+        """``b_i - a_i . x - margin`` at knot k for the slotted hull vertices x of every face i
+        (a group per face, ``width`` rows each)."""
         import casadi as ca
 
-        return ca.repmat(ocp.MU[:, k], 1, self.slots) + ocp.Phis[k] @ self.V
+        A, b = np.asarray(A, float), np.asarray(b, float)
+        w = self.width
+        W = self._slots(len(b), tag)
+        self._faces.extend((k, A[i], float(b[i]), float(margin)) for i in range(len(b)))
+        U = ocp.Phis[k].T @ ca.DM(A.T)  # (2, faces): a_i . Phi_k w = (Phi_k^T a_i) . w
+        const = ca.DM(b) - ca.DM(A) @ ocp.MU[:, k] - margin
+        rep = np.repeat(np.arange(len(b)), w).tolist()
+        return const[rep] - ca.sum1(U[:, rep] * W).T
 
-    def inside(self, ocp, k, A, b, margin):
-        """``b - A x - margin`` for every hull vertex x at knot k (len(b) * slots rows)."""
+    def beyond(self, ocp, k, n, beta, margin, tag):
+        """``beta - n . x - margin`` for every hull vertex x at knot k: the set on the near side
+        of the line ``n . x = beta``. Every vertex is held: the line turns freely, so a program
+        that held a few would turn it until the others cross (measured: the rounds cycle)."""
         import casadi as ca
 
-        return ca.vec(ca.repmat(ca.DM(b), 1, self.slots) - ca.DM(A) @ self.points(ocp, k)) - margin
+        pts = ca.repmat(ocp.MU[:, k], 1, self.slots) + ocp.Phis[k] @ self.V
+        return beta - (n.T @ pts).T - margin
 
-    def reach(self, ocp, k, n):
-        """``n . x`` for every hull vertex (the set's extent along the direction n)."""
-        return (n.T @ self.points(ocp, k)).T
-
-    def speed(self, ocp, j, limit):
-        """``limit^2 - |v|^2`` for every hull vertex's (constant) velocity v times h on interval j."""
+    def speed(self, ocp, j, limit_factor, tag):
+        """``(limit_factor h)^2 - |v|^2`` for the slotted hull vertices' (constant) velocities v
+        times h on interval j."""
         import casadi as ca
 
-        step = ca.repmat(ocp.MU[:, j + 1] - ocp.MU[:, j], 1, self.slots) + (ocp.Phis[j + 1] - ocp.Phis[j]) @ self.V
-        return limit**2 - ca.sum1(step**2).T
+        W = self._slots(1, tag, speed=True)
+        self._speeds.append((j, float(limit_factor)))
+        step = ca.repmat(ocp.MU[:, j + 1] - ocp.MU[:, j], 1, self.width) + (ocp.Phis[j + 1] - ocp.Phis[j]) @ W
+        return (limit_factor * ocp.h) ** 2 - ca.sum1(step**2).T
 
     def numeric_points(self, mu, Phi, start):
         return mu + start.hull @ Phi.T
@@ -115,6 +192,9 @@ class EllipseEnclosure:
     def declare(self, nlp):
         self.rho = nlp.param("rho", 1)
 
+    def finish(self, nlp):
+        self.groups = 0
+
     def values(self, start):
         return {"rho": start.rho}
 
@@ -123,18 +203,19 @@ class EllipseEnclosure:
 
         return ca.sqrt(self.rho) * self.abstraction.support_expr(ocp.Phis[k], ocp.F0, A_cols)
 
-    def inside(self, ocp, k, A, b, margin):
+    def inside(self, ocp, k, A, b, margin, tag):
         import casadi as ca
 
         A = np.asarray(A, float)
         return ca.DM(b) - ca.DM(A) @ ocp.MU[:, k] - self._support(ocp, k, ca.DM(A.T)) - margin
 
-    def reach(self, ocp, k, n):
-        return n.T @ ocp.MU[:, k] + self._support(ocp, k, n)
+    def beyond(self, ocp, k, n, beta, margin, tag):
+        return beta - n.T @ ocp.MU[:, k] - self._support(ocp, k, n) - margin
 
-    def speed(self, ocp, j, limit):
+    def speed(self, ocp, j, limit_factor, tag):
         import casadi as ca
 
+        limit = limit_factor * ocp.h
         dmu = ocp.MU[:, j + 1] - ocp.MU[:, j]
         dF = (ocp.Phis[j + 1] - ocp.Phis[j]) @ ocp.F0
         return limit - ca.sqrt(ca.sumsqr(dmu) + 1e-16) - ca.sqrt(self.rho) * ca.sqrt(ca.sumsqr(dF) + 1e-16)

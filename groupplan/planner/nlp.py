@@ -102,6 +102,16 @@ class NLP:
         self.np += n * m
         return sym
 
+    def param_of(self, name, sym):
+        """A parameter block made of symbols created elsewhere (a column of SX symbols)."""
+        sym = self.ca.vec(sym)
+        if not sym.is_valid_input():
+            raise ValueError(f"parameter block {name!r} must be made of plain symbols")
+        self.params[name] = Block(sym, self.np, self.np + sym.numel(), (sym.numel(), 1))
+        self._p.append(sym)
+        self.np += sym.numel()
+        return sym
+
     def _rows(self, expr, family, where, equality):
         e = self.ca.vec(self.ca.SX(expr))
         n = e.numel()

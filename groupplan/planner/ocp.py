@@ -28,6 +28,7 @@ program: a new start, target or T, and the separation rounds, re-solve it withou
 (a rebuild happens only when the structure changes: the cell schedule, the hull's size).
 """
 
+import functools
 import time
 import warnings
 from dataclasses import dataclass
@@ -47,10 +48,15 @@ from .schedule import grid_path, resample, schedule
 __all__ = ["GroupOCP", "Start", "plan"]
 
 #: Separation pair slots per interval to begin with; doubled (and rebuilt) when more are needed.
-PAIR_SLOTS = 32
+PAIR_SLOTS = 16
 MAX_PAIR_SLOTS = 128
-#: Rounds of "solve, certify every pair, swap the closest into the slots".
-SEPARATION_ROUNDS = 8
+#: Rounds in a row in which some knot has more binding or violating pairs than slots before the
+#: program is rebuilt with more (a first solve from the warm start's pairs often overflows once;
+#: the next round's swap settles it, and a rebuild costs a build and a cold solve).
+OVERFLOW_ROUNDS = 2
+#: Rounds of "solve, check every hull vertex and certify every pair, swap the binding ones into
+#: the slots".
+ROUNDS = 8
 #: A certified closest pair this far (relative) under the separation after the last round is an
 #: ``inaccurate`` plan (a warning); further under, no plan.
 SEPARATION_SLACK = 1e-6
@@ -70,17 +76,22 @@ class Start:
     hull: np.ndarray
     hull_exact: bool
     rho: float
-    l_min: float
     l_max: float
 
     @property
     def n(self):
         return self.q.shape[0]
 
-    @classmethod
-    def of(cls, mission, q=None):
+    @functools.cached_property
+    def l_min(self):
+        """The closest pair's distance (a k-d tree query, only when a constraint needs it)."""
         from scipy.spatial import cKDTree
 
+        dist, _ = cKDTree(self.dev).query(self.dev, k=2)
+        return float(dist[:, 1].min())
+
+    @classmethod
+    def of(cls, mission, q=None):
         from ..abstraction import containment_rho
         from ..geodesic import spd_sqrt
 
@@ -95,12 +106,10 @@ class Start:
         hull, exact = hull_of(dev)
         bound = mission.constraints.bound
         rho = containment_rho(q, ab, "invariant" if bound == "hull" else bound)
-        dist, _ = cKDTree(dev).query(dev, k=2)
-        l_min = float(dist[:, 1].min())
         diffs = hull[:, None, :] - hull[None, :, :]
         l_max = float(np.sqrt((diffs**2).sum(axis=2)).max())
         return cls(q=np.asarray(q, float), mu0=mu0, Sigma0=Sigma0, F0=F0, dev=np.array(dev), hull=hull,
-                   hull_exact=exact, rho=rho, l_min=l_min, l_max=l_max)
+                   hull_exact=exact, rho=rho, l_max=l_max)
 
 
 def _unit(angle):
@@ -323,6 +332,7 @@ class GroupOCP:
         for family in (self._corridor, self._obstacles, self._degeneracy, self._step_maps, self._grouping,
                        self._separation, self._speed, self._states):
             family(mission)
+        self.enclosure.finish(nlp)
         objective = self._cost(mission)
         loud = mission.solver.verbose if verbose is None else verbose
         # IPOPT starts from the given point and multipliers with a small barrier parameter: the
@@ -330,6 +340,7 @@ class GroupOCP:
         options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,
                    "constr_viol_tol": 0.1 * self.safety, "print_level": 5 if loud else 0, "sb": "yes",
                    "warm_start_init_point": "yes", "mu_init": 1e-5, **mission.solver.ipopt}
+        self._viol_tol = float(options["constr_viol_tol"])
         self._compiled = nlp.compile(objective, options, progress=True)
         self.builds += 1
 
@@ -342,8 +353,9 @@ class GroupOCP:
         cells = mission.workspace.free_cells
         pairs = sorted({(k, int(self.cell_of[j])) for j in range(self.K) for k in (j, j + 1) if k})
         for k, c in pairs:  # a knot between two intervals in one cell is constrained once
-            self.nlp.geq(self.enclosure.inside(self, k, cells[c].A, cells[c].b, self._margin(k)), "corridor",
-                         (cells[c].name, k))
+            where = (cells[c].name, k)
+            self.nlp.geq(self.enclosure.inside(self, k, cells[c].A, cells[c].b, self._margin(k), ("corridor", where)),
+                         "corridor", where)
 
     def _obstacles(self, mission):
         """A separating line per (obstacle, interval): the group on one side at both knots."""
@@ -355,8 +367,9 @@ class GroupOCP:
             for j in range(self.K):
                 n, beta = _unit(self.theta[o, j]), self.beta[o, j]
                 for k in (j, j + 1):
-                    self.nlp.geq(beta - self.enclosure.reach(self, k, n) - self._margin(k), "obstacles",
-                                 (f"{obs.name} (group side)", k))
+                    where = (f"{obs.name} (group side)", k)
+                    self.nlp.geq(self.enclosure.beyond(self, k, n, beta, self._margin(k), ("obstacles", where)),
+                                 "obstacles", where)
                 self.nlp.geq(obs.near_side(n) - beta, "obstacles", (f"{obs.name} (obstacle side)", j))
 
     def _step_maps(self, mission):
@@ -412,20 +425,29 @@ class GroupOCP:
             return
         import casadi as ca
 
+        # |Phi_k v|^2 = v^T G_k v with the Gram matrix G_k = Phi_k^T Phi_k as variables (three
+        # equalities a knot): the pair rows are linear, so their number does not weigh on the
+        # Hessian (measured: the program builds and iterates faster than with quadratic rows)
         S = self.slots
         self.pairs = self.nlp.param("pairs", 2, S * self.K)
         self.sep_k = self.nlp.param("sep_k", self.K)
+        gram = self.nlp.var("gram", 3, self.K)
         for k in range(1, self.K + 1):
+            P = self.Phis[k]
+            self.nlp.eq(gram[:, k - 1] - ca.vertcat(P[0, 0] ** 2 + P[1, 0] ** 2, P[0, 0] * P[0, 1] + P[1, 0] * P[1, 1],
+                                                    P[0, 1] ** 2 + P[1, 1] ** 2), "separation", ("Gram matrix", k))
             V = self.pairs[:, (k - 1) * S:k * S]
+            quad = ca.vertcat(V[0, :] ** 2, 2 * V[0, :] * V[1, :], V[1, :] ** 2)  # (3, S), parameters only
             target = (self.sep_k[k - 1] + self.safety) ** 2
-            self.nlp.geq(ca.sum1((self.Phis[k] @ V) ** 2).T - target, "separation", ("closest pairs", k))
+            self.nlp.geq((gram[:, k - 1].T @ quad).T - target, "separation", ("closest pairs", k))
 
     def _speed(self, mission):
         vmax = mission.constraints.max_speed
         if vmax is None:
             return
         for j in range(self.K):
-            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6) * self.h), "speed", ("robot speed", j))
+            where = ("robot speed", j)
+            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6), ("speed", where)), "speed", where)
 
     def _states(self, mission):
         """Target and waypoints: equalities on mu and the spread, a region the set must lie in."""
@@ -443,9 +465,9 @@ class GroupOCP:
                 self.nlp.eq(expr - p, label, (f"{label} spread", k))
                 self.state_params[f"{label}.spread"] = lambda m, s=state.name: _spread_values(_state_of(m, s).spread)
             if state.region is not None:
-                reg = state.region
-                self.nlp.geq(self.enclosure.inside(self, k, reg.A, reg.b, self._margin(k)), f"{label} region",
-                             (reg.name, k))
+                reg, where = state.region, (state.region.name, k)
+                self.nlp.geq(self.enclosure.inside(self, k, reg.A, reg.b, self._margin(k), (f"{label} region", where)),
+                             f"{label} region", where)
 
     def _cost(self, mission):
         """Exact robot energy per robot (the optimiser is the same for any N), or the time."""
@@ -492,7 +514,15 @@ class GroupOCP:
         if mission.T is None:
             values["T"] = T_w
         values.update(self._warm_lines(mission, st, mu_k, Phi_k))
+        values.update(self._gram(Phi_k))
         return values, mu_k, Phi_k
+
+    def _gram(self, Phi_k):
+        """Initial values of the Gram matrices Phi_k^T Phi_k (knots 1..K), when the program has them."""
+        if "gram" not in self.nlp.blocks:
+            return {}
+        G = np.einsum("kji,kjl->kil", Phi_k[1:], Phi_k[1:])
+        return {"gram": np.stack([G[:, 0, 0], G[:, 0, 1], G[:, 1, 1]])}
 
     def _warm_lines(self, mission, st, mu_k, Phi_k):
         """Separating lines of the obstacles, and the pairs' directions, from a guess of the motion."""
@@ -559,44 +589,64 @@ class GroupOCP:
             vecs[:, (k - 1) * S:k * S] = chosen.T
         return vecs, minimum, inside, overflow
 
+    def _hull_check(self, mission, st, x, params):
+        """The enclosure's full rows at x, (groups, slots): every hull vertex of every group."""
+        if not self.enclosure.groups:
+            return None
+        times, mu, Phi = self._decode(mission, st, x)
+        return self.enclosure.full_rows(mu, Phi, times[-1] / self.K, params["hull"])
+
     def _solve_rounds(self, mission, st, cell_of, mu_w, warm_start, rebuilt):
-        """Solve; with separation, certify every pair over every interval, then swap the closest
-        pairs into the slots or raise an interval's target where a slotted pair dips between the
-        instants it is held at, and re-solve warm on the same program."""
+        """Solve, then check what the program holds only in part and re-solve warm on the same
+        program until it all holds: every hull vertex of every group (the groups' slots take
+        their most binding vertices), and with separation every pair over every interval (the
+        closest pairs are swapped into the slots, or an interval's target is raised where a
+        slotted pair dips between the instants it is held at)."""
         ab = mission.abstraction
         params = self._params(mission, st)
         values, _, Phi_k = self._warm(mission, st, mu_w, warm_start if isinstance(warm_start, Plan) else None)
-        sep = mission.constraints.separation
-        lazy = sep is not None and self.slots > 0
-        if lazy:
-            params["pairs"] = self._slot_values(st, Phi_k, sep)[0]
-            params["sep_k"] = np.full(self.K, sep)
         use_previous = warm_start == "previous" or (warm_start is None and not rebuilt and self._last is not None)
         x0 = self._last.x.copy() if use_previous else self._compiled.initial(values)
         lam = dict(lam_g0=self._last.lam_g, lam_x0=self._last.lam_x) if use_previous else {}
-        solve_time, rounds, iterations, certified = 0.0, 0, 0, None
+        sep = mission.constraints.separation
+        lazy = sep is not None and self.slots > 0
+        if lazy:  # the pairs closest along the motion IPOPT starts from
+            params["pairs"] = self._slot_values(st, self._decode(mission, st, x0)[2], sep)[0]
+            params["sep_k"] = np.full(self.K, sep)
+        if self.enclosure.groups:
+            params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
+        solve_time, rounds, iterations, certified, full, streak = 0.0, 0, 0, None, None, 0
         while True:
             sol = self._compiled.solve(x0, self._compiled.pack_params(params), progress=self._progress, **lam)
             solve_time += sol.solve_time
             iterations += sol.iterations
             rounds += 1
-            times, mu_s, Phi_s = self._decode(mission, st, sol)
-            if not lazy or sol.status not in ("optimal", "inaccurate"):
+            times, mu_s, Phi_s = self._decode(mission, st, sol.x)
+            if sol.status not in ("optimal", "inaccurate"):
                 break
-            vecs, minimum, inside, overflow = self._slot_values(st, Phi_s, sep, params["pairs"])
-            certified = float(minimum.min())
-            if certified >= sep * (1 - 1e-9) or rounds >= SEPARATION_ROUNDS:
+            full = self._hull_check(mission, st, sol.x, params)
+            hull_ok = full is None or full.min() >= -self._viol_tol
+            if not hull_ok:
+                params["hull_slots"] = self.enclosure.slot_values(full, params["hull"])
+            sep_ok, overflow = True, False
+            if lazy:
+                vecs, minimum, inside, overflow = self._slot_values(st, Phi_s, sep, params["pairs"])
+                certified = float(minimum.min())
+                sep_ok = certified >= sep * (1 - 1e-9)
+            if (hull_ok and sep_ok) or rounds >= ROUNDS:
                 break
-            short = minimum < sep * (1 - 1e-9)
-            # a slotted pair dips between the knots it is held at: ask both knots for more
-            dip = np.where(short & inside, 1.5 * (sep - minimum) + 1e-9 * sep, 0.0)
-            params["sep_k"] = params["sep_k"] + np.maximum(dip, np.r_[dip[1:], 0.0])
-            if overflow and self.slots < MAX_PAIR_SLOTS:
+            if not sep_ok:
+                short = minimum < sep * (1 - 1e-9)
+                # a slotted pair dips between the knots it is held at: ask both knots for more
+                dip = np.where(short & inside, 1.5 * (sep - minimum) + 1e-9 * sep, 0.0)
+                params["sep_k"] = params["sep_k"] + np.maximum(dip, np.r_[dip[1:], 0.0])
+            streak = streak + 1 if overflow else 0
+            if streak >= OVERFLOW_ROUNDS and self.slots < MAX_PAIR_SLOTS:
                 # more pairs bind in some interval than there are slots: a bigger program
                 # a squeezed formation can press about two pairs per robot against the separation
                 self.slots = min(max(2 * self.slots, 2 * st.n), MAX_PAIR_SLOTS, st.n * (st.n - 1) // 2)
                 solved = {"mu": mu_s[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_s[1:]]).T,
-                          **self._read(sol, ("theta", "beta", "T"))}
+                          **self._read(sol, ("theta", "beta", "T", "gram"))}
                 self._build(mission, cell_of, self.slots, None)
                 self._key = self._key[:3] + (self.slots,) + self._key[4:]
                 vecs = self._slot_values(st, Phi_s, sep)[0]
@@ -605,11 +655,16 @@ class GroupOCP:
             else:
                 x0 = sol.x.copy()
                 lam = dict(lam_g0=sol.lam_g, lam_x0=sol.lam_x)
-            params["pairs"] = vecs
+            if lazy:
+                params["pairs"] = vecs
         if sol.status in ("optimal", "inaccurate"):
             self._last = sol
-        plan = self._plan(mission, st, sol, times, mu_s, Phi_s, solve_time, iterations)
+        plan = self._plan(mission, st, sol, times, mu_s, Phi_s, solve_time, iterations, full)
         plan.info.update(solves=rounds, separation_rounds=rounds if lazy else 0)
+        if plan.success and full is not None and full.min() < -self._viol_tol:
+            plan.status = "failed"
+            plan.info["failure"] = (f"containment: after {rounds} rounds a hull vertex is still {-full.min():.3g} past "
+                                    f"a row it was not held by")
         if lazy and certified is not None:
             ok = certified >= sep * (1 - 1e-9)
             plan.margins["separation (every pair, every t)"] = {
@@ -636,17 +691,21 @@ class GroupOCP:
     def _read(self, sol, names):
         return {n: self.nlp.blocks[n].read(sol.x) for n in names if n in self.nlp.blocks}
 
-    def _decode(self, mission, st, sol):
+    def _decode(self, mission, st, x):
+        """Knot times, means (K + 1, 2) and maps (K + 1, 2, 2) of a flat vector of the program."""
         ab, K = mission.abstraction, self.K
         blocks = self.nlp.blocks
-        mu = np.vstack([st.mu0, blocks["mu"].read(sol.x).T])
-        Phi = np.concatenate([np.eye(2)[None], ab.phi_values(blocks["phi"].read(sol.x).T)])
-        T = float(blocks["T"].read(sol.x).ravel()[0]) if mission.T is None else mission.T
+        mu = np.vstack([st.mu0, blocks["mu"].read(x).T])
+        Phi = np.concatenate([np.eye(2)[None], ab.phi_values(blocks["phi"].read(x).T)])
+        T = float(blocks["T"].read(x).ravel()[0]) if mission.T is None else mission.T
         return np.linspace(0.0, T, K + 1), mu, Phi
 
-    def _plan(self, mission, st, sol, times, mu, Phi, solve_time, iterations):
+    def _plan(self, mission, st, sol, times, mu, Phi, solve_time, iterations, full=None):
         margins = {}
-        for family, (vals, wheres) in self._compiled.families(sol.g).items():
+        families = self._compiled.families(sol.g)
+        if full is not None:  # the held rows are a subset: margins of every hull vertex
+            families.update(self.enclosure.margins(full))
+        for family, (vals, wheres) in families.items():
             i = int(np.argmin(vals))
             label, k = wheres[i]
             margins[family] = {"min": float(vals[i]), "where": f"{label} at t = {times[min(k, self.K)]:.4g}"}

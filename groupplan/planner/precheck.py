@@ -25,15 +25,15 @@ ANGLES = 180
 
 
 def _edge_distance(points, poly):
-    """Smallest distance from points (m, 2) to the edges of a polygon given by vertices (n, 2)."""
-    from ..geometry import segment_point_distance
-
-    best = np.inf
-    for k in range(len(poly)):
-        a, b = poly[k], poly[(k + 1) % len(poly)]
-        d = segment_point_distance(np.broadcast_to(a, points.shape), np.broadcast_to(b, points.shape), points)
-        best = min(best, float(d.min()))
-    return best
+    """Smallest distance from points (m, 2) to the edges of a polygon given by vertices (n, 2)
+    (every point against every edge in one pass)."""
+    a = np.asarray(poly, float)
+    w = np.roll(a, -1, axis=0) - a
+    rel = np.asarray(points, float)[:, None, :] - a[None]
+    ww = np.einsum("ij,ij->i", w, w)
+    s = np.clip(np.einsum("mnj,nj->mn", rel, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0) * (ww > 0)
+    d = rel - s[..., None] * w
+    return float(np.sqrt(np.einsum("mnj,mnj->mn", d, d).min()))
 
 
 def _normals(poly):
