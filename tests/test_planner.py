@@ -443,9 +443,9 @@ def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, w
     choose = enclosure.HullEnclosure.slot_values
     calls = []
 
-    def worst_first(self, rows, hull):
+    def worst_first(self, rows, hull, band=None):
         calls.append(1)
-        return choose(self, -rows if len(calls) == 1 else rows, hull)
+        return choose(self, -rows if len(calls) == 1 else rows, hull, band)
 
     monkeypatch.setattr(enclosure.HullEnclosure, "slot_values", worst_first)
     few = gp.GroupOCP(mission).solve()

@@ -86,6 +86,7 @@ class HullEnclosure:
     def declare(self, nlp):
         self.V = nlp.param("hull", 2, self.slots)
         self._syms, self._faces, self._speeds, self._tags = [], [], [], []
+        self._pick = None
 
     def finish(self, nlp):
         """Declare the vertex slots of every group (after every row is built)."""
@@ -129,10 +130,20 @@ class HullEnclosure:
         out[self._speed_rows] = (self._speed_f * h)[:, None] ** 2 - np.einsum("ghi,ghi->gh", step, step)
         return out
 
-    def slot_values(self, full, hull):
-        """Each group's ``width`` most binding vertices (smallest full rows), flat as the
-        ``hull_slots`` parameter; ``full`` (groups, slots) are the full rows, ``hull`` (2, slots)."""
-        pick = np.argsort(full, axis=1, kind="stable")[:, :self.width]
+    def slot_values(self, full, hull, band=None):
+        """Each group's ``width`` slots, flat as the ``hull_slots`` parameter; ``full`` (groups,
+        slots) are the full rows, ``hull`` (2, slots). The most binding vertices (smallest rows);
+        with ``band``, the vertices held now whose rows are within it stay first, then the
+        violated ones, then the others by their rows (an active-set update: a swap that dropped a
+        binding vertex would let the next solve cross it again)."""
+        if band is None or self._pick is None:
+            pick = np.argsort(full, axis=1, kind="stable")[:, :self.width]
+        else:
+            held = np.zeros(full.shape, dtype=bool)
+            np.put_along_axis(held, self._pick, True, axis=1)
+            rank = np.where(held & (full <= band), 0, np.where(full < 0, 1, 2))
+            pick = np.lexsort((full, rank), axis=-1)[:, :self.width]
+        self._pick = pick
         return hull.T[pick].ravel()
 
     def margins(self, full):
@@ -161,7 +172,8 @@ class HullEnclosure:
     def beyond(self, ocp, k, n, beta, margin, tag):
         """``beta - n . x - margin`` for every hull vertex x at knot k: the set on the near side
         of the line ``n . x = beta``. Every vertex is held: the line turns freely, so a program
-        that held a few would turn it until the others cross (measured: the rounds cycle)."""
+        that held a few would turn it until the others cross (measured: the rounds did not
+        converge, even keeping the binding vertices held)."""
         import casadi as ca
 
         pts = ca.repmat(ocp.MU[:, k], 1, self.slots) + ocp.Phis[k] @ self.V

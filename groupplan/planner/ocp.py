@@ -112,13 +112,6 @@ class Start:
                    hull_exact=exact, rho=rho, l_max=l_max)
 
 
-def _unit(angle):
-    """The unit column ``[cos a, sin a]`` of a CasADi scalar."""
-    import casadi as ca
-
-    return ca.vertcat(ca.cos(angle), ca.sin(angle))
-
-
 class GroupOCP:
     """The mission's optimal-control problem on G (CasADi + IPOPT), built once.
 
@@ -341,6 +334,7 @@ class GroupOCP:
                    "constr_viol_tol": 0.1 * self.safety, "print_level": 5 if loud else 0, "sb": "yes",
                    "warm_start_init_point": "yes", "mu_init": 1e-5, **mission.solver.ipopt}
         self._viol_tol = float(options["constr_viol_tol"])
+        self._band = 100 * self._viol_tol  # a held vertex this close to its row binds
         self._compiled = nlp.compile(objective, options, progress=True)
         self.builds += 1
 
@@ -358,14 +352,23 @@ class GroupOCP:
                          "corridor", where)
 
     def _obstacles(self, mission):
-        """A separating line per (obstacle, interval): the group on one side at both knots."""
+        """A separating line ``n . x = beta`` per (obstacle, interval): the group on one side at
+        both knots, the obstacle on the other. The normal n is two variables with ``|n| <= 1``
+        (not an angle: no trigonometry in the rows, which IPOPT met with many inertia corrections):
+        then a group row ``beta - n . x >= margin`` keeps a gap of ``margin / |n| >= margin`` along
+        the unit normal, and a disc's ``n . c - R >= beta`` implies ``n . c - R |n| >= beta``, so
+        every feasible line gives a unit one and the plans are those of unit normals."""
+        import casadi as ca
+
         if not self.obstacles:
             return
-        self.theta = self.nlp.var("theta", len(self.obstacles), self.K)
+        self.normal_x = self.nlp.var("normal_x", len(self.obstacles), self.K)
+        self.normal_y = self.nlp.var("normal_y", len(self.obstacles), self.K)
         self.beta = self.nlp.var("beta", len(self.obstacles), self.K)
         for o, obs in enumerate(self.obstacles):
             for j in range(self.K):
-                n, beta = _unit(self.theta[o, j]), self.beta[o, j]
+                n, beta = ca.vertcat(self.normal_x[o, j], self.normal_y[o, j]), self.beta[o, j]
+                self.nlp.geq(1 - ca.sumsqr(n), "separating-line normals", (f"{obs.name} line", j))
                 for k in (j, j + 1):
                     where = (f"{obs.name} (group side)", k)
                     self.nlp.geq(self.enclosure.beyond(self, k, n, beta, self._margin(k), ("obstacles", where)),
@@ -539,7 +542,7 @@ class GroupOCP:
                     reach = max(float(np.max(self.enclosure.numeric_points(mu_k[k], Phi_k[k], st) @ n))
                                 for k in (j, j + 1))
                     be[o, j] = 0.5 * (reach + mission.robot_radius + float(obs.support(-n[None])[0]) * -1.0)
-            out.update(theta=th, beta=be)
+            out.update(normal_x=np.cos(th), normal_y=np.sin(th), beta=be)
         return out
 
     def _slot_values(self, st, Phi_k, sep, current=None):
@@ -627,7 +630,7 @@ class GroupOCP:
             full = self._hull_check(mission, st, sol.x, params)
             hull_ok = full is None or full.min() >= -self._viol_tol
             if not hull_ok:
-                params["hull_slots"] = self.enclosure.slot_values(full, params["hull"])
+                params["hull_slots"] = self.enclosure.slot_values(full, params["hull"], band=self._band)
             sep_ok, overflow = True, False
             if lazy:
                 vecs, minimum, inside, overflow = self._slot_values(st, Phi_s, sep, params["pairs"])
@@ -646,7 +649,7 @@ class GroupOCP:
                 # a squeezed formation can press about two pairs per robot against the separation
                 self.slots = min(max(2 * self.slots, 2 * st.n), MAX_PAIR_SLOTS, st.n * (st.n - 1) // 2)
                 solved = {"mu": mu_s[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_s[1:]]).T,
-                          **self._read(sol, ("theta", "beta", "T", "gram"))}
+                          **self._read(sol, ("normal_x", "normal_y", "beta", "T", "gram"))}
                 self._build(mission, cell_of, self.slots, None)
                 self._key = self._key[:3] + (self.slots,) + self._key[4:]
                 vecs = self._slot_values(st, Phi_s, sep)[0]
