@@ -463,6 +463,66 @@ def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, w
     assert few.margins["speed"]["min"] == pytest.approx(full.margins["speed"]["min"], abs=1e-6)
 
 
+def _four_obstacles(bound="hull"):
+    """The free-space mission with a disc and a polygon by the way and two discs far from it."""
+    data = free_space("covariance", K=12, constraints={"bound": bound}).to_dict()
+    data["workspace"] = {"bounds": [[-5.0, 25.0], [-10.0, 15.0]],
+                         "discs": [{"center": [10.0, 4.0], "radius": 1.5}, {"center": [22.0, -8.0], "radius": 0.5},
+                                   {"center": [-3.0, 12.0], "radius": 0.5}],
+                         "polygons": [[[8.0, -3.0], [12.0, -3.0], [11.0, 0.5], [8.5, 0.0]]]}
+    data["robot_radius"] = 0.1
+    return gp.problem_from_dict(data)
+
+
+@pytest.mark.parametrize("slots, bound", [(1, "hull"), (2, "hull"), (1, "invariant")])
+def test_lines_for_the_nearest_obstacles_give_the_plan_with_a_line_for_every_obstacle(monkeypatch, slots, bound):
+    """Four obstacles, each interval holding lines for only one or two of them: the first lines
+    are given to the farthest obstacles (the warm start would pick the nearest), so the rounds
+    must move them to the two by the way. The plan equals the one with a line for every
+    (obstacle, interval) (rel 1e-8 in energy, 1e-6 in the maps: measured 5e-10), the per-robot
+    check of verify (every robot's segment against every obstacle, independent of the program)
+    passes, and the obstacle margin names an obstacle. For the hull and for the rho* ellipse
+    (whose support function the distance bound uses)."""
+    import groupplan.planner.lines as lines
+
+    mission = _four_obstacles(bound)
+    monkeypatch.setattr(lines, "LINE_SLOTS", 4)
+    every = gp.GroupOCP(mission).solve()
+    monkeypatch.setattr(lines, "LINE_SLOTS", slots)
+    choose = lines.ObstacleLines.choose
+    calls = []
+
+    def farthest_first(self, gap):
+        calls.append(1)
+        return choose(self, -gap if len(calls) == 1 else gap)
+
+    monkeypatch.setattr(lines.ObstacleLines, "choose", farthest_first)
+    ocp = gp.GroupOCP(mission)
+    few = ocp.solve()
+    assert few.info["solves"] > every.info["solves"] and ocp.lines.slots == slots  # the first lines did not hold
+    assert few.energy == pytest.approx(every.energy, rel=1e-8)
+    assert np.abs(few.Phi - every.Phi).max() < 1e-6 and np.abs(few.mu - every.mu).max() < 1e-6
+    report = gp.verify(mission, few, full_state=False)
+    assert report["plan_free_space"].passed
+    assert few.margins["obstacles"]["where"].startswith("workspace.")
+
+
+def test_an_obstacle_whose_line_the_rounds_cannot_settle_is_no_plan(monkeypatch):
+    """With the rounds cut to one and the first lines given to the farthest obstacles, the group
+    crosses an obstacle that holds no line: that is no plan (SolverError naming the obstacle and
+    the interval), not an 'optimal' one."""
+    import groupplan.planner.lines as lines
+    import groupplan.planner.ocp as ocp_module
+
+    monkeypatch.setattr(lines, "LINE_SLOTS", 1)
+    monkeypatch.setattr(ocp_module, "ROUNDS", 1)
+    choose = lines.ObstacleLines.choose
+    monkeypatch.setattr(lines.ObstacleLines, "choose", lambda self, gap: choose(self, -gap))
+    with pytest.raises(gp.SolverError, match=r"obstacles: after 1 rounds workspace\.(discs|polygons)\[0\] may overlap "
+                                             r"the group's set by [0-9.e-]+ at t = [0-9.]+\.\.[0-9.]+ "):
+        gp.GroupOCP(_four_obstacles()).solve()
+
+
 def test_a_re_solve_takes_its_pairs_from_the_motion_it_starts_at():
     """gather_spread re-solved from a slightly perturbed start: the pairs held at the knots are the
     closest along the previous plan (where IPOPT starts), so one solve certifies the separation,

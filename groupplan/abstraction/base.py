@@ -284,6 +284,11 @@ class Abstraction(ABC):
         """Planner: the unit enclosing set's reach along the columns of A at a knot with map P,
         a CasADi column (rho excluded)."""
 
+    @abstractmethod
+    def support_values(self, P, F0, U):
+        """Numeric twin of :meth:`support_expr`: the unit set's reach (K, D) along each row of U
+        (D, 2) at maps P (K, 2, 2)."""
+
     def enclosing_set_name(self):
         return "ellipse" if self.dim == 2 else "ellipsoid"
 

@@ -241,6 +241,10 @@ class Covariance(Abstraction):
         W = F0.T @ (P.T @ A_cols)  # |F0^T P^T a| = sqrt(a^T Sigma a)
         return ca.sqrt(ca.sum1(W**2).T + 1e-16)
 
+    def support_values(self, P, F0, U):
+        W = np.einsum("ji,klj,dl->kdi", F0, P, U)  # F0^T P_k^T u_d
+        return np.sqrt(np.einsum("kdi,kdi->kd", W, W))
+
     def transport_map(self, S0, S1):
         from ..geodesic import spd_sqrt
 

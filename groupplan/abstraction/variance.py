@@ -95,6 +95,9 @@ class Variance(Abstraction):
         # the circle of radius sqrt(sigma) = phi |F0|_F: its reach along a is that times |a|
         return ca.sqrt(ca.sumsqr(F0) + 1e-16) * P[0, 0] * ca.sqrt(ca.sum1(A_cols**2).T + 1e-16)
 
+    def support_values(self, P, F0, U):
+        return np.sqrt(np.sum(np.asarray(F0) ** 2)) * P[:, 0, 0][:, None] * np.linalg.norm(U, axis=1)[None]
+
     def enclosing_set_name(self):
         return "circle" if self.dim == 2 else "sphere"
 

@@ -192,6 +192,11 @@ class HullEnclosure:
     def numeric_points(self, mu, Phi, start):
         return mu + start.hull @ Phi.T
 
+    def support(self, mu, Phi, start, U):
+        """The set's support function (K, D) at knots mu (K, 2), Phi (K, 2, 2) along U (D, 2)."""
+        pts = mu[:, None, :] + np.einsum("kij,hj->khi", Phi, start.hull)
+        return np.einsum("khi,di->khd", pts, U).max(axis=1)
+
 
 class EllipseEnclosure:
     """The ellipse (circle) of scale rho about the group's (mu, Sigma)."""
@@ -231,6 +236,10 @@ class EllipseEnclosure:
         dmu = ocp.MU[:, j + 1] - ocp.MU[:, j]
         dF = (ocp.Phis[j + 1] - ocp.Phis[j]) @ ocp.F0
         return limit - ca.sqrt(ca.sumsqr(dmu) + 1e-16) - ca.sqrt(self.rho) * ca.sqrt(ca.sumsqr(dF) + 1e-16)
+
+    def support(self, mu, Phi, start, U):
+        """The set's support function (K, D) at knots mu (K, 2), Phi (K, 2, 2) along U (D, 2)."""
+        return mu @ U.T + np.sqrt(start.rho) * self.abstraction.support_values(Phi, start.F0, U)
 
     def numeric_points(self, mu, Phi, start):
         """Points on the ellipse's outline (for checks and figures)."""

@@ -15,8 +15,10 @@ Every t, not only the knots
 ---------------------------
 * containment in the interval's convex cell and in the bounds: the enclosing set (hull vertices,
   or the ellipse's support) at both knots;
-* obstacles: a separating line per interval and obstacle (direction angle and offset variables),
-  with the group on one side at both knots and the obstacle on the other;
+* obstacles: a separating line per interval and obstacle (normal and offset variables), with the
+  group on one side at both knots and the obstacle on the other; each interval holds lines for
+  its nearest few obstacles, the others are checked after the solve and swapped in
+  (:mod:`groupplan.planner.lines`);
 * separation: for every constrained pair, a separating line between the origin and the pair
   vector's segment ``Phi(s) v``, so ``|Phi(s) v| >= s_min`` for all s; the pairs are chosen lazily:
   the closest few per interval are constrained, the rest are certified after the solve
@@ -41,6 +43,7 @@ from ..mission import MAX_INTERVALS, Mission, Target
 from ..pairs import closest_pairs
 from . import precheck
 from .enclosure import EllipseEnclosure, HullEnclosure, hull_of
+from .lines import ObstacleLines
 from .nlp import NLP, STATUSES
 from .result import Plan, exact_energy
 from .schedule import grid_path, resample, schedule
@@ -48,7 +51,7 @@ from .schedule import grid_path, resample, schedule
 __all__ = ["GroupOCP", "Start", "plan"]
 
 #: Separation pair slots per interval to begin with; doubled (and rebuilt) when more are needed.
-PAIR_SLOTS = 16
+PAIR_SLOTS = 32
 MAX_PAIR_SLOTS = 128
 #: Rounds in a row in which some knot has more binding or violating pairs than slots before the
 #: program is rebuilt with more (a first solve from the warm start's pairs often overflows once;
@@ -142,6 +145,7 @@ class GroupOCP:
                                  f"multiple of T/intervals = {mission.T / self.K:.6g}", key=f"{wp.name}.t")
             self.knot_of[wp.name] = int(round(knot))
         self.obstacles = mission.workspace.obstacles
+        self.lines = ObstacleLines(self.obstacles, self.K)
         self.enclosure = None
         self._compiled = None
         self._key = None
@@ -158,7 +162,7 @@ class GroupOCP:
         m, K = self.mission, self.K
         H = 2 * len(hull_of(m.q0)[0]) if m.constraints.bound == "hull" else 1
         cells = max(len(c.b) for c in m.workspace.free_cells)
-        obst = sum(H + 8 for o in self.obstacles)
+        obst = self.lines.slots * (H + 8)
         pairs = 2 * PAIR_SLOTS if m.constraints.separation is not None else 0
         rows = K * (2 * H * cells + 2 * obst + pairs + 8)
         if rows > MAX_ROWS:
@@ -352,28 +356,8 @@ class GroupOCP:
                          "corridor", where)
 
     def _obstacles(self, mission):
-        """A separating line ``n . x = beta`` per (obstacle, interval): the group on one side at
-        both knots, the obstacle on the other. The normal n is two variables with ``|n| <= 1``
-        (not an angle: no trigonometry in the rows, which IPOPT met with many inertia corrections):
-        then a group row ``beta - n . x >= margin`` keeps a gap of ``margin / |n| >= margin`` along
-        the unit normal, and a disc's ``n . c - R >= beta`` implies ``n . c - R |n| >= beta``, so
-        every feasible line gives a unit one and the plans are those of unit normals."""
-        import casadi as ca
-
-        if not self.obstacles:
-            return
-        self.normal_x = self.nlp.var("normal_x", len(self.obstacles), self.K)
-        self.normal_y = self.nlp.var("normal_y", len(self.obstacles), self.K)
-        self.beta = self.nlp.var("beta", len(self.obstacles), self.K)
-        for o, obs in enumerate(self.obstacles):
-            for j in range(self.K):
-                n, beta = ca.vertcat(self.normal_x[o, j], self.normal_y[o, j]), self.beta[o, j]
-                self.nlp.geq(1 - ca.sumsqr(n), "separating-line normals", (f"{obs.name} line", j))
-                for k in (j, j + 1):
-                    where = (f"{obs.name} (group side)", k)
-                    self.nlp.geq(self.enclosure.beyond(self, k, n, beta, self._margin(k), ("obstacles", where)),
-                                 "obstacles", where)
-                self.nlp.geq(obs.near_side(n) - beta, "obstacles", (f"{obs.name} (obstacle side)", j))
+        """Separating lines for each interval's nearest obstacles (:class:`ObstacleLines`)."""
+        self.lines.declare(self, self.nlp)
 
     def _step_maps(self, mission):
         """Symmetric positive definite step maps: the decoupled law realises the planned motion."""
@@ -516,7 +500,6 @@ class GroupOCP:
         values = {"mu": mu_k[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_k[1:]]).T}
         if mission.T is None:
             values["T"] = T_w
-        values.update(self._warm_lines(mission, st, mu_k, Phi_k))
         values.update(self._gram(Phi_k))
         return values, mu_k, Phi_k
 
@@ -527,23 +510,24 @@ class GroupOCP:
         G = np.einsum("kji,kjl->kil", Phi_k[1:], Phi_k[1:])
         return {"gram": np.stack([G[:, 0, 0], G[:, 0, 1], G[:, 1, 1]])}
 
-    def _warm_lines(self, mission, st, mu_k, Phi_k):
-        """Separating lines of the obstacles, and the pairs' directions, from a guess of the motion."""
-        out = {}
-        if self.obstacles:
-            th = np.zeros((len(self.obstacles), self.K))
-            be = np.zeros_like(th)
-            for o, obs in enumerate(self.obstacles):
-                for j in range(self.K):
-                    mid = 0.5 * (mu_k[j] + mu_k[j + 1])
-                    d = obs.centre - mid
-                    th[o, j] = np.arctan2(d[1], d[0])
-                    n = np.array([np.cos(th[o, j]), np.sin(th[o, j])])
-                    reach = max(float(np.max(self.enclosure.numeric_points(mu_k[k], Phi_k[k], st) @ n))
-                                for k in (j, j + 1))
-                    be[o, j] = 0.5 * (reach + mission.robot_radius + float(obs.support(-n[None])[0]) * -1.0)
-            out.update(normal_x=np.cos(th), normal_y=np.sin(th), beta=be)
-        return out
+    def _gaps(self, st, mu_k, Phi_k):
+        """:meth:`ObstacleLines.gaps` of the motion (mu_k, Phi_k) (knots (K + 1, ...))."""
+        return self.lines.gaps(self.enclosure.support(mu_k, Phi_k, st, self.lines.U))
+
+    def _relined(self, st, x, mu_k, Phi_k):
+        """x with each line slot given its interval's nearest obstacles along the motion (mu_k,
+        Phi_k) and, where a slot's obstacle changed (every slot after a reset), a line to start
+        from: the direction of the largest gap between the group's set and the obstacle, the
+        offset midway. Returns x, the gaps (O, K) and whether any slot changed."""
+        gap, normal, offset = self._gaps(st, mu_k, Phi_k)
+        changed = self.lines.choose(gap)
+        a, j = self.lines.assign, np.arange(self.K)[None]
+        x = x.copy()
+        for name, value in (("normal_x", normal[a, j, 0]), ("normal_y", normal[a, j, 1]), ("beta", offset[a, j])):
+            block = self.nlp.blocks[name]
+            old = block.read(x)
+            x[block.start:block.stop] = block.flat(np.where(changed, value, old))
+        return x, gap, bool(changed.any())
 
     def _slot_values(self, st, Phi_k, sep, current=None):
         """Pair slots of every knot 1..K for the motion Phi_k (knots (K + 1, 2, 2)).
@@ -602,23 +586,12 @@ class GroupOCP:
     def _solve_rounds(self, mission, st, cell_of, mu_w, warm_start, rebuilt):
         """Solve, then check what the program holds only in part and re-solve warm on the same
         program until it all holds: every hull vertex of every group (the groups' slots take
-        their most binding vertices), and with separation every pair over every interval (the
-        closest pairs are swapped into the slots, or an interval's target is raised where a
-        slotted pair dips between the instants it is held at)."""
-        ab = mission.abstraction
-        params = self._params(mission, st)
-        values, _, Phi_k = self._warm(mission, st, mu_w, warm_start if isinstance(warm_start, Plan) else None)
-        use_previous = warm_start == "previous" or (warm_start is None and not rebuilt and self._last is not None)
-        x0 = self._last.x.copy() if use_previous else self._compiled.initial(values)
-        lam = dict(lam_g0=self._last.lam_g, lam_x0=self._last.lam_x) if use_previous else {}
-        sep = mission.constraints.separation
-        lazy = sep is not None and self.slots > 0
-        if lazy:  # the pairs closest along the motion IPOPT starts from
-            params["pairs"] = self._slot_values(st, self._decode(mission, st, x0)[2], sep)[0]
-            params["sep_k"] = np.full(self.K, sep)
-        if self.enclosure.groups:
-            params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
-        solve_time, rounds, iterations, certified, full, streak = 0.0, 0, 0, None, None, 0
+        their most binding vertices), every obstacle without a line farther than the margin (the
+        lines go to each interval's nearest obstacles), and with separation every pair over every
+        interval (the closest pairs are swapped into the slots, or an interval's target is raised
+        where a slotted pair dips between the instants it is held at)."""
+        params, x0, lam = self._start(mission, st, mu_w, warm_start, rebuilt)
+        solve_time, rounds, iterations, streaks = 0.0, 0, 0, [0, 0]
         while True:
             sol = self._compiled.solve(x0, self._compiled.pack_params(params), progress=self._progress, **lam)
             solve_time += sol.solve_time
@@ -626,62 +599,159 @@ class GroupOCP:
             rounds += 1
             times, mu_s, Phi_s = self._decode(mission, st, sol.x)
             if sol.status not in ("optimal", "inaccurate"):
+                check = None
                 break
-            full = self._hull_check(mission, st, sol.x, params)
-            hull_ok = full is None or full.min() >= -self._viol_tol
-            if not hull_ok:
-                params["hull_slots"] = self.enclosure.slot_values(full, params["hull"], band=self._band)
-            sep_ok, overflow = True, False
-            if lazy:
-                vecs, minimum, inside, overflow = self._slot_values(st, Phi_s, sep, params["pairs"])
-                certified = float(minimum.min())
-                sep_ok = certified >= sep * (1 - 1e-9)
-            if (hull_ok and sep_ok) or rounds >= ROUNDS:
+            check = self._check(mission, st, sol, mu_s, Phi_s, params)
+            if check.ok or rounds >= ROUNDS:
                 break
-            if not sep_ok:
-                short = minimum < sep * (1 - 1e-9)
-                # a slotted pair dips between the knots it is held at: ask both knots for more
-                dip = np.where(short & inside, 1.5 * (sep - minimum) + 1e-9 * sep, 0.0)
-                params["sep_k"] = params["sep_k"] + np.maximum(dip, np.r_[dip[1:], 0.0])
-            streak = streak + 1 if overflow else 0
-            if streak >= OVERFLOW_ROUNDS and self.slots < MAX_PAIR_SLOTS:
-                # more pairs bind in some interval than there are slots: a bigger program
-                # a squeezed formation can press about two pairs per robot against the separation
-                self.slots = min(max(2 * self.slots, 2 * st.n), MAX_PAIR_SLOTS, st.n * (st.n - 1) // 2)
-                solved = {"mu": mu_s[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_s[1:]]).T,
-                          **self._read(sol, ("normal_x", "normal_y", "beta", "T", "gram"))}
-                self._build(mission, cell_of, self.slots, None)
-                self._key = self._key[:3] + (self.slots,) + self._key[4:]
-                vecs = self._slot_values(st, Phi_s, sep)[0]
-                x0 = self._compiled.initial(solved)
-                lam = {}
-            else:
-                x0 = sol.x.copy()
-                lam = dict(lam_g0=sol.lam_g, lam_x0=sol.lam_x)
-            if lazy:
-                params["pairs"] = vecs
+            x0, lam = self._next(mission, st, cell_of, sol, mu_s, Phi_s, params, check, streaks)
         if sol.status in ("optimal", "inaccurate"):
             self._last = sol
-        plan = self._plan(mission, st, sol, times, mu_s, Phi_s, solve_time, iterations, full)
-        plan.info.update(solves=rounds, separation_rounds=rounds if lazy else 0)
-        if plan.success and full is not None and full.min() < -self._viol_tol:
+        plan = self._plan(mission, st, sol, times, mu_s, Phi_s, solve_time, iterations, check and check.full)
+        plan.info.update(solves=rounds, separation_rounds=rounds if self._lazy_pairs(mission) else 0)
+        if check is not None:
+            self._verdict(mission, plan, check, times, rounds)
+        return plan
+
+    def _lazy_pairs(self, mission):
+        return mission.constraints.separation is not None and self.slots > 0
+
+    def _start(self, mission, st, mu_w, warm_start, rebuilt):
+        """Parameters, initial point and multipliers of the first round: the last solution when
+        re-solving warm, else the warm start; the slots (hull vertices, obstacle lines, pairs)
+        from the motion IPOPT starts at."""
+        params = self._params(mission, st)
+        values = self._warm(mission, st, mu_w, warm_start if isinstance(warm_start, Plan) else None)[0]
+        use_previous = warm_start == "previous" or (warm_start is None and not rebuilt and self._last is not None)
+        x0 = self._last.x.copy() if use_previous else self._compiled.initial(values)
+        lam = dict(lam_g0=self._last.lam_g, lam_x0=self._last.lam_x) if use_previous else {}
+        if self.lines.slots:
+            if not use_previous:
+                self.lines.assign = None
+            x0 = self._relined(st, x0, *self._decode(mission, st, x0)[1:])[0]
+            params.update(self.lines.values())
+        sep = mission.constraints.separation
+        if self._lazy_pairs(mission):
+            params["pairs"] = self._slot_values(st, self._decode(mission, st, x0)[2], sep)[0]
+            params["sep_k"] = np.full(self.K, sep)
+        if self.enclosure.groups:
+            params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
+        return params, x0, lam
+
+    def _check(self, mission, st, sol, mu_s, Phi_s, params):
+        """Everything the program holds in part, at a solution: a :class:`_Check`."""
+        c = _Check(full=self._hull_check(mission, st, sol.x, params))
+        c.hull_ok = c.full is None or c.full.min() >= -self._viol_tol
+        if self.lines.slots:
+            c.gap = self._gaps(st, mu_s, Phi_s)[0]
+            room = mission.robot_radius + self.safety  # a gap this wide holds a line with every row met
+            c.lines_ok = bool(self.lines.unheld(c.gap).min() >= room)
+            c.lines_full = bool(np.any(np.sum(c.gap < room, axis=0) > self.lines.slots))
+        if self._lazy_pairs(mission):
+            sep = mission.constraints.separation
+            c.pairs, c.minimum, c.inside, c.pairs_full = self._slot_values(st, Phi_s, sep, params["pairs"])
+            c.certified = float(c.minimum.min())
+            c.sep_ok = c.certified >= sep * (1 - 1e-9)
+        c.ok = c.hull_ok and c.sep_ok and c.lines_ok
+        return c
+
+    def _next(self, mission, st, cell_of, sol, mu_s, Phi_s, params, check, streaks):
+        """The next round's parameters (in place), initial point and multipliers: the binding
+        hull vertices, nearest obstacles and closest pairs in the slots, raised pair targets where
+        a slotted pair dips; a bigger program (solution and multipliers carried over) when more
+        pairs or obstacles press than fit, two rounds running."""
+        sep = mission.constraints.separation
+        if not check.hull_ok:
+            params["hull_slots"] = self.enclosure.slot_values(check.full, params["hull"], band=self._band)
+        if not check.sep_ok:
+            short = check.minimum < sep * (1 - 1e-9)
+            # a slotted pair dips between the knots it is held at: ask both knots for more
+            dip = np.where(short & check.inside, 1.5 * (sep - check.minimum) + 1e-9 * sep, 0.0)
+            params["sep_k"] = params["sep_k"] + np.maximum(dip, np.r_[dip[1:], 0.0])
+        streaks[0] = streaks[0] + 1 if check.pairs_full else 0
+        streaks[1] = streaks[1] + 1 if check.lines_full else 0
+        grow_pairs = streaks[0] >= OVERFLOW_ROUNDS and self.slots < MAX_PAIR_SLOTS
+        grow_lines = streaks[1] >= OVERFLOW_ROUNDS and self.lines.slots < len(self.obstacles)
+        x0, lam = sol.x.copy(), dict(lam_g0=sol.lam_g, lam_x0=sol.lam_x)
+        if grow_pairs or grow_lines:
+            # a squeezed formation can press about two pairs per robot against the separation
+            if grow_pairs:
+                self.slots = min(max(2 * self.slots, 2 * st.n), MAX_PAIR_SLOTS, st.n * (st.n - 1) // 2)
+            if grow_lines:
+                self.lines = ObstacleLines(self.obstacles, self.K, self.lines.slots + 1)
+            old = self.nlp
+            self._build(mission, cell_of, self.slots, None)
+            self._key = self._key[:3] + (self.slots,) + self._key[4:]
+            if self._lazy_pairs(mission):
+                check.pairs = self._slot_values(st, Phi_s, sep, params["pairs"])[0]
+            x0, lam = self._carry(old, sol)
+        if self.lines.slots and (not check.lines_ok or self.lines.assign is None):
+            x0 = self._relined(st, x0, mu_s, Phi_s)[0]
+            params.update(self.lines.values())
+        if self.enclosure.groups and (grow_pairs or grow_lines):
+            params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
+        if self._lazy_pairs(mission):
+            params["pairs"] = check.pairs
+        return x0, lam
+
+    def _verdict(self, mission, plan, check, times, rounds):
+        """A converged solve whose last check failed is no plan (or, for a separation shortfall
+        within the slack, an inaccurate one), saying which check and where."""
+        if plan.success and self.lines.slots:
+            room = mission.robot_radius + self.safety
+            free = self.lines.unheld(check.gap)
+            if free.min() < room:
+                o, j = np.unravel_index(np.argmin(free), free.shape)
+                plan.status = "failed"
+                how = (f"may overlap the group's set by {-free[o, j]:.3g}" if free[o, j] < 0 else
+                       f"may come within {free[o, j]:.3g} of the group")
+                plan.info["failure"] = (f"obstacles: after {rounds} rounds {self.obstacles[o].name} {how} at t = "
+                                        f"{times[j]:.4g}..{times[j + 1]:.4g} (every robot needs {room:.4g}), on an "
+                                        f"interval without a line for it")
+        if plan.success and not check.hull_ok:
             plan.status = "failed"
-            plan.info["failure"] = (f"containment: after {rounds} rounds a hull vertex is still {-full.min():.3g} past "
-                                    f"a row it was not held by")
-        if lazy and certified is not None:
-            ok = certified >= sep * (1 - 1e-9)
+            plan.info["failure"] = (f"containment: after {rounds} rounds a hull vertex is still {-check.full.min():.3g} "
+                                    f"past a row it was not held by")
+        if check.certified is not None:
+            sep = mission.constraints.separation
+            ok = check.sep_ok
             plan.margins["separation (every pair, every t)"] = {
-                "min": certified - sep, "where": "certified exactly over every interval" if ok else
+                "min": check.certified - sep, "where": "certified exactly over every interval" if ok else
                 "a pair between knots or outside the constrained slots"}
             if plan.success and not ok:
-                short = f"after {rounds} rounds a pair still comes {sep - certified:.3g} closer than {sep:g}"
-                if certified >= sep * (1 - SEPARATION_SLACK):
+                short = f"after {rounds} rounds a pair still comes {sep - check.certified:.3g} closer than {sep:g}"
+                if check.certified >= sep * (1 - SEPARATION_SLACK):
                     plan.status = "inaccurate"
-                    warnings.warn(f"separation: {short} between knots; more intervals may help", stacklevel=3)
+                    warnings.warn(f"separation: {short} between knots; more intervals may help", stacklevel=4)
                 else:
                     plan.status = "failed"
                     plan.info["failure"] = f"separation: {short}"
-        return plan
+
+    def _carry(self, old, sol):
+        """The solution and multipliers of the program ``old`` laid out for the one just built
+        (more slots): variable blocks and tagged rows of the same name, place and size carry
+        over, so the bigger program goes on from where the smaller one stopped instead of
+        starting cold; the new rows start with zero multipliers."""
+        new = self.nlp
+        x0, lam_x = self._compiled.initial({}), np.zeros(new.nx)
+        for name, b in new.blocks.items():
+            ob = old.blocks.get(name)
+            if ob is not None and ob.stop - ob.start == b.stop - b.start:
+                x0[b.start:b.stop] = sol.x[ob.start:ob.stop]
+                lam_x[b.start:b.stop] = sol.lam_x[ob.start:ob.stop]
+        seen, rows = {}, {}
+        for t in old.tags:
+            key = (t.family, t.where)
+            rows[key, seen.setdefault(key, 0)] = t
+            seen[key] += 1
+        lam_g, count = np.zeros(new.ng), {}
+        for t in new.tags:
+            key = (t.family, t.where)
+            ot = rows.get((key, count.setdefault(key, 0)))
+            count[key] += 1
+            if ot is not None and ot.stop - ot.start == t.stop - t.start:
+                lam_g[t.start:t.stop] = sol.lam_g[ot.start:ot.stop]
+        return np.clip(x0, self._compiled.lbx, self._compiled.ubx), dict(lam_g0=lam_g, lam_x0=lam_x)
 
     def _with(self, x, **blocks):
         """A copy of the flat vector x with some blocks overwritten."""
@@ -711,6 +781,7 @@ class GroupOCP:
         for family, (vals, wheres) in families.items():
             i = int(np.argmin(vals))
             label, k = wheres[i]
+            label = self.lines.label(label) if isinstance(label, tuple) else label
             margins[family] = {"min": float(vals[i]), "where": f"{label} at t = {times[min(k, self.K)]:.4g}"}
         return Plan(times=times, mu=mu, Phi=Phi, Sigma0=st.Sigma0, abstraction=mission.abstraction, n_robots=st.n,
                     energy=exact_energy(times, mu, Phi, st.Sigma0, st.n), status=sol.status,
@@ -726,9 +797,11 @@ class GroupOCP:
             return IterationLimitError(
                 f"planning stopped at IPOPT's limit ({plan.ipopt_status}) after {plan.iterations} iterations, before "
                 f"converging{where}: raise solver.max_iter (now {self.mission.solver.max_iter})")
-        if "failure" in plan.info:  # IPOPT converged, but the pair certificate did not hold
-            return SolverError(f"planning failed: {plan.info['failure']} (certified over every interval after "
-                               f"IPOPT converged); try more solver.intervals")
+        if "failure" in plan.info:  # IPOPT converged, but a check of what the program holds in part did not
+            advice = ("try more solver.intervals" if plan.info["failure"].startswith("separation") else
+                      f"the {ROUNDS} rounds of swapping rows in did not settle (a report is welcome)")
+            return SolverError(f"planning failed: {plan.info['failure']} (checked over every interval after "
+                               f"IPOPT converged); {advice}")
         violated = sorted(((k, v) for k, v in plan.margins.items() if v["min"] < -1e-6), key=lambda kv: kv[1]["min"])
         if plan.status == "infeasible" or violated:
             # IPOPT's last iterate (a point of least infeasibility) names every family it could not meet
@@ -740,6 +813,24 @@ class GroupOCP:
                 f"speed limit or horizon too short for the distance)")
         return SolverError(f"planning failed: IPOPT returned {plan.ipopt_status} (status {plan.status!r}) after "
                            f"{plan.iterations} iterations; try more solver.intervals or solver.verbose = true")
+
+
+@dataclass
+class _Check:
+    """What a solution meets of the rows the program holds in part (see GroupOCP._check)."""
+
+    full: np.ndarray = None
+    hull_ok: bool = True
+    gap: np.ndarray = None
+    lines_ok: bool = True
+    lines_full: bool = False
+    pairs: np.ndarray = None
+    minimum: np.ndarray = None
+    inside: np.ndarray = None
+    pairs_full: bool = False
+    certified: float = None
+    sep_ok: bool = True
+    ok: bool = True
 
 
 def _canonical(v):
