@@ -415,18 +415,18 @@ class GroupOCP:
         # |Phi_k v|^2 = v^T G_k v with the Gram matrix G_k = Phi_k^T Phi_k as variables (three
         # equalities a knot): the pair rows are linear, so their number does not weigh on the
         # Hessian (measured: the program builds and iterates faster than with quadratic rows)
+        # the slots' pair vectors v enter as their squares (v_x^2, 2 v_x v_y, v_y^2), each knot's
+        # targets as (s_k + safety)^2: the rows are gram . quad - target, nothing else in the graph
         S = self.slots
-        self.pairs = self.nlp.param("pairs", 2, S * self.K)
-        self.sep_k = self.nlp.param("sep_k", self.K)
+        self.quads = self.nlp.param("pair_quads", 3, S * self.K)
+        self.targets = self.nlp.param("pair_targets", self.K)
         gram = self.nlp.var("gram", 3, self.K)
         for k in range(1, self.K + 1):
             P = self.Phis[k]
             self.nlp.eq(gram[:, k - 1] - ca.vertcat(P[0, 0] ** 2 + P[1, 0] ** 2, P[0, 0] * P[0, 1] + P[1, 0] * P[1, 1],
                                                     P[0, 1] ** 2 + P[1, 1] ** 2), "separation", ("Gram matrix", k))
-            V = self.pairs[:, (k - 1) * S:k * S]
-            quad = ca.vertcat(V[0, :] ** 2, 2 * V[0, :] * V[1, :], V[1, :] ** 2)  # (3, S), parameters only
-            target = (self.sep_k[k - 1] + self.safety) ** 2
-            self.nlp.geq((gram[:, k - 1].T @ quad).T - target, "separation", ("closest pairs", k))
+            quad = self.quads[:, (k - 1) * S:k * S]
+            self.nlp.geq((gram[:, k - 1].T @ quad).T - self.targets[k - 1], "separation", ("closest pairs", k))
 
     def _speed(self, mission):
         vmax = mission.constraints.max_speed
@@ -469,6 +469,14 @@ class GroupOCP:
         return self.Tsym + 1e-6 * energy if mission.cost == "time" else energy
 
     # ------------------------------------------------------------------ solving
+    def _packed(self, params):
+        """The flat parameter vector; the pair slots' vectors and targets in the program's form."""
+        if "pairs" in params:
+            V = params["pairs"]
+            params["pair_quads"] = np.stack([V[0] ** 2, 2 * V[0] * V[1], V[1] ** 2])
+            params["pair_targets"] = (params["sep_k"] + self.safety) ** 2
+        return self._compiled.pack_params(params)
+
     def _params(self, mission, st):
         values = {"mu0": st.mu0, "F0": st.F0, "floor": mission.abstraction.floor_value(st.Sigma0,
                                                                                           mission.constraints.min_eigenvalue)}
@@ -593,7 +601,7 @@ class GroupOCP:
         params, x0, lam = self._start(mission, st, mu_w, warm_start, rebuilt)
         solve_time, rounds, iterations, streaks = 0.0, 0, 0, [0, 0]
         while True:
-            sol = self._compiled.solve(x0, self._compiled.pack_params(params), progress=self._progress, **lam)
+            sol = self._compiled.solve(x0, self._packed(params), progress=self._progress, **lam)
             solve_time += sol.solve_time
             iterations += sol.iterations
             rounds += 1
