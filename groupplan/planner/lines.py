@@ -7,7 +7,8 @@ the obstacle it separates; after every solve every (obstacle, interval) is check
 lower bound on the distance between the obstacle and the group's set over the interval (support
 functions in many directions), and each interval's lines go to its nearest obstacles. A plan in
 which every obstacle that holds no line is farther than the margin has a separating line for
-every obstacle, so it solves the program with a line for every (obstacle, interval).
+every obstacle, so it keeps every robot clear of every obstacle at every t and is a local
+optimum of the program with a line for every (obstacle, interval).
 """
 
 import numpy as np
