@@ -228,7 +228,7 @@ class GroupOCP:
         prep_time = time.perf_counter() - t_start
         result = self._solve_rounds(mission, st, cell_of, mu_w, warm_start, rebuilt)
         result.build_time = prep_time  # preparation and (when rebuilt) the build
-        result.info.update(rebuilt=rebuilt, builds=self.builds, pair_slots=self.slots,
+        result.info.update(rebuilt=rebuilt, builds=self.builds, pair_slots=self.slots, line_slots=self.lines.slots,
                            hull_vertices=len(st.hull), hull_exact=st.hull_exact)
         if raise_on_failure and not result.success:
             raise self._failure(result)
