@@ -22,8 +22,8 @@ __all__ = ["HullEnclosure", "EllipseEnclosure", "hull_of", "MAX_HULL_VERTICES", 
 
 #: Largest hull used as is; above, an outer polygon with this many vertices.
 MAX_HULL_VERTICES = 32
-#: Hull vertices the program holds per group of rows (a face, a separating line, a speed); the
-#: others are checked after each solve and swapped in when they bind.
+#: Hull vertices the program holds per cell or region face; the others are checked after each
+#: solve and swapped in when they bind.
 VERTEX_SLOTS = 3
 
 
@@ -67,14 +67,15 @@ def _outer_polygon(verts, count):
 class HullEnclosure:
     """The robots' convex hull (exact): its vertices move with the affine map.
 
-    Every condition "each hull vertex satisfies a row" (a cell face, the group side of an
-    obstacle's separating line, the speed of an interval) is one *group* of rows. The program
-    holds only ``width`` vertices of each group, as parameters (``hull_slots``); the full rows,
-    one per vertex, are a separate function (:meth:`full_rows`) evaluated after each solve, and
-    :meth:`slot_values` puts each group's most binding vertices into its slots. A solution that
-    satisfies every full row solves the full program (a relaxation's optimum that is feasible
-    for the full program is its optimum), so the plan is the one with every vertex constrained,
-    at a fraction of the rows: a face is met first by one vertex, or two along a parallel edge.
+    Each cell or region face at a knot, "every hull vertex on the inner side", is one *group* of
+    rows. The program holds only ``width`` vertices of each group, as parameters
+    (``hull_slots``); the full rows, one per vertex, are evaluated after each solve
+    (:meth:`full_rows`), and :meth:`slot_values` puts each group's most binding vertices into its
+    slots. A local optimum of the relaxation that meets every full row is a local optimum of the
+    full program, at a fraction of the rows: a face is met first by one vertex, or two along a
+    parallel edge. The group side of an obstacle's separating line and the speed limit hold every
+    vertex: there the line's turn, or the group's turn and stretch, let a program that held a few
+    vertices push the others across (measured: the rounds did not converge).
     """
 
     name = "hull"
@@ -85,7 +86,7 @@ class HullEnclosure:
 
     def declare(self, nlp):
         self.V = nlp.param("hull", 2, self.slots)
-        self._syms, self._faces, self._speeds, self._tags = [], [], [], []
+        self._syms, self._faces, self._tags = [], [], []
         self._pick = None
 
     def finish(self, nlp):
@@ -95,21 +96,17 @@ class HullEnclosure:
         self.groups = len(self._tags)
         if self.groups:
             nlp.param_of("hull_slots", ca.vertcat(*[ca.vec(W) for W in self._syms]))
-        kind = np.array([t[2] for t in self._tags], dtype=bool) if self._tags else np.zeros(0, bool)
-        self._face_rows, self._speed_rows = np.flatnonzero(~kind), np.flatnonzero(kind)
         faces = self._faces
         self._face_k = np.array([f[0] for f in faces], dtype=int)
         self._face_a = np.array([f[1] for f in faces], dtype=float).reshape(-1, 2)
         self._face_c = np.array([f[2] - f[3] for f in faces], dtype=float)
-        self._speed_j = np.array([s[0] for s in self._speeds], dtype=int)
-        self._speed_f = np.array([s[1] for s in self._speeds], dtype=float)
 
-    def _slots(self, groups, tag, speed=False):
+    def _slots(self, groups, tag):
         import casadi as ca
 
         W = ca.SX.sym(f"hull_slots_{len(self._syms)}", 2, groups * self.width)
         self._syms.append(W)
-        self._tags.extend([(tag[0], tag[1], speed)] * groups)
+        self._tags.extend([tag] * groups)
         return W
 
     def values(self, start):
@@ -118,17 +115,12 @@ class HullEnclosure:
         V[:, :len(start.hull)] = start.hull.T
         return {"hull": V}
 
-    def full_rows(self, mu, Phi, h, hull):
+    def full_rows(self, mu, Phi, hull):
         """Every group's row at every hull vertex, (groups, slots), for the motion (mu (K + 1, 2),
-        Phi (K + 1, 2, 2), interval h) and the hull (2, slots): what the program holds in part."""
-        out = np.empty((self.groups, self.slots))
+        Phi (K + 1, 2, 2)) and the hull (2, slots): what the program holds in part."""
         k = self._face_k
         pts = mu[k][:, None, :] + np.einsum("gij,jh->ghi", Phi[k], hull)
-        out[self._face_rows] = self._face_c[:, None] - np.einsum("gi,ghi->gh", self._face_a, pts)
-        j = self._speed_j
-        step = (mu[j + 1] - mu[j])[:, None, :] + np.einsum("gij,jh->ghi", Phi[j + 1] - Phi[j], hull)
-        out[self._speed_rows] = (self._speed_f * h)[:, None] ** 2 - np.einsum("ghi,ghi->gh", step, step)
-        return out
+        return self._face_c[:, None] - np.einsum("gi,ghi->gh", self._face_a, pts)
 
     def slot_values(self, full, hull, band=None):
         """Each group's ``width`` slots, flat as the ``hull_slots`` parameter; ``full`` (groups,
@@ -149,7 +141,7 @@ class HullEnclosure:
     def margins(self, full):
         """``{family: (values, wheres)}`` of the full rows (groups, slots): each group's least row."""
         out = {}
-        for value, (family, where, _) in zip(full.min(axis=1).tolist(), self._tags):
+        for value, (family, where) in zip(full.min(axis=1).tolist(), self._tags):
             v, w = out.setdefault(family, ([], []))
             v.append(value)
             w.append(where)
@@ -180,13 +172,13 @@ class HullEnclosure:
         return beta - (n.T @ pts).T - margin
 
     def speed(self, ocp, j, limit_factor, tag):
-        """``(limit_factor h)^2 - |v|^2`` for the slotted hull vertices' (constant) velocities v
-        times h on interval j."""
+        """``(limit_factor h)^2 - |v|^2`` for every hull vertex's (constant) velocity v times h on
+        interval j. Every vertex is held: the fastest one moves as the group turns and stretches,
+        and a program that held a few made the others faster (measured: the rounds did not
+        converge on a re-plan that ran at the speed limit)."""
         import casadi as ca
 
-        W = self._slots(1, tag, speed=True)
-        self._speeds.append((j, float(limit_factor)))
-        step = ca.repmat(ocp.MU[:, j + 1] - ocp.MU[:, j], 1, self.width) + (ocp.Phis[j + 1] - ocp.Phis[j]) @ W
+        step = ca.repmat(ocp.MU[:, j + 1] - ocp.MU[:, j], 1, self.slots) + (ocp.Phis[j + 1] - ocp.Phis[j]) @ self.V
         return (limit_factor * ocp.h) ** 2 - ca.sum1(step**2).T
 
     def numeric_points(self, mu, Phi, start):

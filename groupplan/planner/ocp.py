@@ -588,8 +588,8 @@ class GroupOCP:
         """The enclosure's full rows at x, (groups, slots): every hull vertex of every group."""
         if not self.enclosure.groups:
             return None
-        times, mu, Phi = self._decode(mission, st, x)
-        return self.enclosure.full_rows(mu, Phi, times[-1] / self.K, params["hull"])
+        _, mu, Phi = self._decode(mission, st, x)
+        return self.enclosure.full_rows(mu, Phi, params["hull"])
 
     def _solve_rounds(self, mission, st, cell_of, mu_w, warm_start, rebuilt):
         """Solve, then check what the program holds only in part and re-solve warm on the same
