@@ -161,7 +161,7 @@ class HullEnclosure:
         rep = np.repeat(np.arange(len(b)), w).tolist()
         return const[rep] - ca.sum1(U[:, rep] * W).T
 
-    def beyond(self, ocp, k, n, beta, margin, tag):
+    def beyond(self, ocp, k, n, beta, margin):
         """``beta - n . x - margin`` for every hull vertex x at knot k: the set on the near side
         of the line ``n . x = beta``. Every vertex is held: the line turns freely, so a program
         that held a few would turn it until the others cross (measured: the rounds did not
@@ -171,7 +171,7 @@ class HullEnclosure:
         pts = ca.repmat(ocp.MU[:, k], 1, self.slots) + ocp.Phis[k] @ self.V
         return beta - (n.T @ pts).T - margin
 
-    def speed(self, ocp, j, limit_factor, tag):
+    def speed(self, ocp, j, limit_factor):
         """``(limit_factor h)^2 - |v|^2`` for every hull vertex's (constant) velocity v times h on
         interval j. Every vertex is held: the fastest one moves as the group turns and stretches,
         and a program that held a few made the others faster (measured: the rounds did not
@@ -218,10 +218,10 @@ class EllipseEnclosure:
         A = np.asarray(A, float)
         return ca.DM(b) - ca.DM(A) @ ocp.MU[:, k] - self._support(ocp, k, ca.DM(A.T)) - margin
 
-    def beyond(self, ocp, k, n, beta, margin, tag):
+    def beyond(self, ocp, k, n, beta, margin):
         return beta - n.T @ ocp.MU[:, k] - self._support(ocp, k, n) - margin
 
-    def speed(self, ocp, j, limit_factor, tag):
+    def speed(self, ocp, j, limit_factor):
         import casadi as ca
 
         limit = limit_factor * ocp.h

@@ -70,7 +70,7 @@ class ObstacleLines:
                 nlp.geq(1 - ca.sumsqr(n), "separating-line normals", (("line", l, j), j))
                 for k in (j, j + 1):
                     where = (("group side", l, j), k)
-                    nlp.geq(ocp.enclosure.beyond(ocp, k, n, b, ocp._margin(k), ("obstacles", where)), "obstacles", where)
+                    nlp.geq(ocp.enclosure.beyond(ocp, k, n, b, ocp._margin(k)), "obstacles", where)
                 V = self.V[:, (l * K + j) * P:(l * K + j + 1) * P]
                 nlp.geq((n.T @ V).T - self.R[l, j] - b, "obstacles", (("obstacle side", l, j), j))
 

@@ -434,7 +434,7 @@ class GroupOCP:
             return
         for j in range(self.K):
             where = ("robot speed", j)
-            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6), ("speed", where)), "speed", where)
+            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6)), "speed", where)
 
     def _states(self, mission):
         """Target and waypoints: equalities on mu and the spread, a region the set must lie in."""
