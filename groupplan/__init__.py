@@ -55,6 +55,7 @@ from .errors import SavedResultError as SavedResultError
 from .errors import SimulationError as SimulationError
 from .errors import SolverError as SolverError
 from .execution import Detection as Detection
+from .execution import Estimator as Estimator
 from .execution import ExecutionResult as ExecutionResult
 from .execution import execute as execute
 from .fullstate import full_state_optimum as full_state_optimum

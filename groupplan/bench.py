@@ -341,6 +341,10 @@ REPLAN_EVERY = {"paper_tunnel": 0.25, "s_bend": 1.0, "obstacle_field": 0.5}
 #: Extra separation the re-planning runs plan with (m): paper_tunnel's target leaves its closest
 #: pair only 0.034 m above the separation (eq. 34 fixes the final formation), so it gets 0.03.
 BUFFER = {"paper_tunnel": 0.03, "s_bend": 0.05, "obstacle_field": 0.05}
+#: The re-planning runs' estimator gain (:class:`groupplan.Estimator`): white broadcast noise of
+#: 0.02 moved obstacle_field's robots up to 4.4 cm from the plan (more than its 2.5 cm clearance
+#: buffer); averaged at 0.05 (variance 0.026 of the broadcast's), 0.5-1.3 cm over seeds 15 and 19.
+ESTIMATOR_GAIN = 0.05
 
 
 def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=30, scheduler=None, workers=2,
@@ -360,6 +364,7 @@ def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=
                     jobs.append(campaign.Run(name, seed=seed, faults=faults, replan=replan,
                                              buffer=BUFFER.get(name, buffer) if replan else 0.0,
                                              detect_periods=DETECT_PERIODS.get(model, 1),
+                                             estimator_gain=ESTIMATOR_GAIN if replan else 1.0,
                                              label=f"{model} | {'re-plan' if replan else 'open loop'}"))
     t0 = time.perf_counter()
     step = max(1, len(jobs) // 20)

@@ -64,6 +64,8 @@ class Run:
     detect_periods : int
         With ``replan``: control periods of velocity mismatch before a robot is declared stuck
         (:class:`groupplan.Detection`).
+    estimator_gain : float
+        With ``replan``: the robots' estimator of g (:class:`groupplan.Estimator`; 1: none).
     deadline : float or None
         With ``replan``: wall-clock seconds a re-plan may take (default the re-planning period;
         ``math.inf``: never missed, so the row replays exactly on any machine).
@@ -78,6 +80,7 @@ class Run:
     replan: object = None
     buffer: float = 0.0
     detect_periods: int = 1
+    estimator_gain: float = 1.0
     deadline: object = None
     label: str = ""
 
@@ -88,6 +91,8 @@ class Run:
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise InputError(f"Run.seed must be a whole number >= 0; got {self.seed!r}")
         as_whole(self.detect_periods, "Run.detect_periods", low=1, high=1000)
+        if not 0.0 < as_real(self.estimator_gain, "Run.estimator_gain", low=0.0, high=1.0):
+            raise InputError(f"Run.estimator_gain must be in (0, 1]; got {self.estimator_gain!r}")
         for key in ("stuck", "lost"):
             if key in self.faults:
                 as_real(self.faults[key], f"Run.faults[{key!r}]", low=0.0, high=1.0)
@@ -155,10 +160,11 @@ def execute(run):
             mission = mission.replace(robots=mission.q0 + rng.normal(scale=run.jitter, size=mission.q0.shape))
         faults = _faults(run, mission, rng)
         if run.replan is not None:
-            from .execution import Detection, execute as execute_mission
+            from .execution import Detection, Estimator, execute as execute_mission
 
             result = execute_mission(mission, replan_every=run.replan, faults=faults, buffer=run.buffer,
-                                     detection=Detection(periods=run.detect_periods), deadline=run.deadline)
+                                     detection=Detection(periods=run.detect_periods), deadline=run.deadline,
+                                     estimator=Estimator(run.estimator_gain))
             row.update(result.summary_row())
         else:
             plan = plan_mission(mission)

@@ -278,7 +278,7 @@ def _saved_plan(args, mission):
 
 def cmd_execute(args, rep, mission):
     """``track --replan``: the closed loop with fault detection and receding-horizon re-planning."""
-    from .execution import Detection, execute
+    from .execution import Detection, Estimator, execute
     from .results import prepare_folder, write_summary
 
     not_here = [flag for flag, given in (("--plan", args.plan), ("--dt", args.dt is not None),
@@ -292,12 +292,12 @@ def cmd_execute(args, rep, mission):
     gains = _gains(args, mission)
     result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
                      control_period=args.control_period, buffer=args.buffer, gains=gains,
-                     detection=Detection(periods=args.detect_periods))
+                     detection=Detection(periods=args.detect_periods), estimator=Estimator(args.estimator_gain))
     for t, robot, kind in result.detections:
         rep.say(f"  t = {t:.4g} s: robot {robot} declared {kind}")
     for r in result.replans[1:]:
         rep.say(f"  t = {r['t']:.4g} s: re-plan ({r['reason']}, {r['n']} robots) {r['status']} in {r['seconds']:.3f} s"
-                f"{' MISSED its deadline' if r['missed'] else ''}")
+                f"{' MISSED its deadline' if r['missed'] else ''}{': ' + r['error'] if r['status'] == 'skipped' else ''}")
     if result.rejected_broadcasts:
         rep.say(f"  {result.rejected_broadcasts} broadcasts outside G (noise) ignored by the robots")
     row = result.summary_row()
@@ -325,7 +325,8 @@ def cmd_track(args, rep):
     mission = load_problem(args.problem)
     if args.replan is not None:
         return cmd_execute(args, rep, mission)
-    only = [flag for flag, given in (("--buffer", args.buffer), ("--detect-periods", args.detect_periods != 1)) if given]
+    only = [flag for flag, given in (("--buffer", args.buffer), ("--detect-periods", args.detect_periods != 1),
+                                     ("--estimator-gain", args.estimator_gain != 1.0)) if given]
     if only:
         raise InputError(f"{', '.join(only)}: only with --replan SECONDS (re-planning under faults)")
     if not args.plan:
@@ -487,6 +488,9 @@ def build_parser():
     p.add_argument("--detect-periods", dest="detect_periods", type=int, default=1, metavar="N",
                    help="with --replan: control periods of velocity mismatch before a robot is declared stuck "
                         "(default 1)")
+    p.add_argument("--estimator-gain", dest="estimator_gain", type=float, default=1.0, metavar="G",
+                   help="with --replan: the robots average the broadcast group state with this gain in (0, 1] "
+                        "(default 1: each broadcast as received; 0.05 averages broadcast noise)")
     p.add_argument("--out", required=True)
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-animation", action="store_true")

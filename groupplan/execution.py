@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import as_positive, as_whole
+from ._validate import as_positive, as_real, as_whole
 from .behaviors import Gains
 from .errors import GroupPlanError, InputError
 from .geometry import Workspace
@@ -44,7 +44,13 @@ from .simulate.monitors import diameter
 from .planner import plan as plan_mission
 from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, control_period_for, state_error, waypoint_promise
 
-__all__ = ["execute", "Detection", "ExecutionResult"]
+__all__ = ["execute", "Detection", "Estimator", "ExecutionResult"]
+
+#: A re-plan asks for as much of the buffer as the robots have, less this share of it: a pair (or
+#: a robot) exactly on its bound at the re-plan's start, and approaching, cannot always be kept off
+#: it between the first two knots (the rounds then end "a pair still comes 3e-06 closer"), so the
+#: re-plan leaves it room to move. 0.1 of a 0.05 m buffer is 5 mm.
+BUFFER_SLACK = 0.1
 
 
 @dataclass(frozen=True)
@@ -70,6 +76,33 @@ class Detection:
         as_positive(self.relative, "Detection.relative", allow_zero=True)
         as_whole(self.periods, "Detection.periods", low=1, high=1000)
         as_positive(self.margin, "Detection.margin", allow_zero=True)
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """How the robots estimate the group state from the node's broadcasts (all robots receive the
+    same broadcasts and hold the same plan, so they all hold the same estimate).
+
+    Each control period the estimate is predicted by the law the robots applied: one Euler step
+    of ``u_i = mu_dot + A (q_i - mu_b)`` maps every robot by ``q -> (I + Tc A) q + Tc (mu_dot - A
+    mu_b)``, so the moments of robots that obey follow it exactly (``mu -> M mu + c``, ``Sigma ->
+    M Sigma M^T``). The newest broadcast then corrects it by ``gain`` times its innovation (the
+    broadcast less the prediction made for the period it was measured in, so a delay is taken into
+    account). The law is evaluated at the estimate and the plan's command there. After a restart
+    the first n broadcasts are averaged (gain 1/n until it reaches ``gain``).
+
+    ``gain = 1`` (the default) uses each broadcast as received (extrapolated over the delay), as
+    :func:`groupplan.track` does. A smaller gain averages white broadcast noise: its variance in
+    the estimate is ``gain / (2 - gain)`` of the broadcast's (0.11 at 0.2), at the price of a lag of
+    about ``Tc / gain`` when the group does not move as the law says (a robot stuck but not yet
+    declared; a declaration or loss restarts the estimate from the next broadcast)."""
+
+    gain: float = 1.0
+
+    def __post_init__(self):
+        as_real(self.gain, "Estimator.gain", low=0.0, high=1.0)
+        if self.gain <= 0.0:
+            raise InputError(f"Estimator.gain must be in (0, 1]; got {self.gain!r} (0 would never use a broadcast)")
 
 
 @dataclass
@@ -117,7 +150,8 @@ class ExecutionResult(KeepsPromises):
     obstacles: list = field(default_factory=list)
 
     def replan_times(self):
-        return np.array([r["seconds"] for r in self.replans if r["reason"] != "start"])
+        """Seconds of every re-plan solved (not the first plan, not the skipped ones)."""
+        return np.array([r["seconds"] for r in self.replans if r["reason"] != "start" and r["status"] != "skipped"])
 
     def summary_row(self):
         times = self.replan_times()
@@ -127,7 +161,8 @@ class ExecutionResult(KeepsPromises):
                 "broken": ",".join(p.name for p in self.broken), "energy_ratio": self.energy / self.nominal_energy,
                 "target_error": self.target_error, "min_clearance": self.min_clearance,
                 "closest_pair": self.closest_pair, "detections": len(self.detections),
-                "hold_reason": self.hold_reason[:300], "rejected_broadcasts": self.rejected_broadcasts, "replans": len(times), "missed_deadlines": sum(1 for r in self.replans if r.get("missed")),
+                "hold_reason": self.hold_reason[:300], "rejected_broadcasts": self.rejected_broadcasts, "replans": len(times),
+                "skipped": sum(1 for r in self.replans if r["status"] == "skipped"), "missed_deadlines": sum(1 for r in self.replans if r.get("missed")),
                 "replan_median_s": float(np.median(times)) if times.size else math.nan,
                 "replan_p99_s": float(np.percentile(times, 99)) if times.size else math.nan}
 
@@ -140,8 +175,13 @@ class ExecutionResult(KeepsPromises):
 class _Run:
     """The state of an executing mission between control periods."""
 
-    def __init__(self, mission, plan, faults, Tc, gains, detection, replan_knots, deadline):
+    def __init__(self, mission, plan, faults, Tc, gains, detection, replan_knots, deadline, estimator=None):
         self.m, self.faults, self.Tc, self.gains, self.det = mission, faults, Tc, gains, detection
+        self.est = estimator if estimator is not None else Estimator()
+        self.g_hat = None  # the robots' estimate of g (with Estimator.gain < 1)
+        self.priors = []  # its predictions for the last delay + 1 periods
+        self.step = None  # (M, c): the affine map the law applied in the last period
+        self.est_group = None  # the counted robots the estimate is of
         self.true_radius, self.buffer = mission.robot_radius, 0.0
         self.ab = mission.abstraction
         n = mission.n_robots
@@ -166,6 +206,7 @@ class _Run:
         self.detections, self.replans = [], [{"t": 0.0, "reason": "start", "seconds": plan.solve_time,
                                               "status": plan.status, "used": True, "missed": False, "n": n}]
         self.pending = False
+        self.in_force = (mission.robot_radius, mission.constraints.separation)  # the plan in force's buffer
         self.held, self.hold_reason = False, ""
         self.paused = False  # a robot declared stuck or lost and not yet planned around
         self.energy = 0.0
@@ -247,18 +288,31 @@ class _Run:
             # the clearance buffer likewise: as much of it as the robots have now, each robot from
             # the walls and the group (its hull, which the plan keeps on one side of each obstacle)
             # from every obstacle
-            changes["robot_radius"] = self.true_radius + min(0.5 * self.buffer, max(0.0, self._room(workspace, q)))
+            room = self._room(workspace, q) - BUFFER_SLACK * 0.5 * self.buffer
+            changes["robot_radius"] = self.true_radius + min(0.5 * self.buffer, max(0.0, room))
         if self.buffer and c.separation is not None:
             from scipy.spatial import cKDTree
 
             l_min = float(cKDTree(q).query(q, k=2)[0][:, 1].min())
             true_sep = c.separation - self.buffer
-            sep = max(true_sep, min(c.separation, l_min - 1e-9))
+            sep = max(true_sep, min(c.separation, l_min - BUFFER_SLACK * self.buffer))
             changes["constraints"] = c.replace(separation=sep)
             # robots that may come as close as sep are at most sep / 2 in radius (a mission's rule)
             changes["robot_radius"] = max(self.true_radius, min(changes["robot_radius"], 0.5 * sep))
         return m.replace(robots=q, T=T_left, workspace=workspace, waypoints=waypoints,
                          solver=m.solver.replace(intervals=K_left), name=f"{m.name} (t = {t:.3g})", **changes)
+
+    def _lower_buffer(self, rest):
+        """What a re-planned mission ``rest`` would give up of the buffer the plan in force was
+        made with (its robot radius, its separation), as a phrase; empty when nothing."""
+        radius, sep = self.in_force
+        hair = 1e-9 * self.m.workspace.extent
+        out = []
+        if rest.robot_radius < radius - hair:
+            out.append(f"robot radius {rest.robot_radius:.4g} < {radius:.4g}")
+        if sep is not None and rest.constraints.separation < sep - hair:
+            out.append(f"separation {rest.constraints.separation:.4g} < {sep:.4g}")
+        return (" and ".join(out) + " (the robots' room now)") if out else ""
 
     def _room(self, workspace, q):
         """How much more than the true radius the counted robots q have now: the smallest clearance
@@ -280,6 +334,15 @@ class _Run:
         entry = {"t": t, "reason": reason, "n": int((~self.declared).sum())}
         try:
             rest = self._remaining(t)
+            lower = self._lower_buffer(rest)
+            if reason == "schedule" and lower:
+                # nothing new is in the way, and the plan in force keeps more margin than a re-plan
+                # from here could: it stays (re-planning would ratchet the buffer down each time
+                # noise brings a robot nearer a wall, and the next error would start from there)
+                entry.update(status="skipped", seconds=time.perf_counter() - t0, missed=False, used=False,
+                             error=f"not re-planned: {lower}; the plan in force keeps more")
+                self.replans.append(entry)
+                return
             done = int(round(self.plan_t0 / self.knot_h))
             k_now = int(round(t / self.knot_h)) - done  # knots of the current plan already flown
             cells = self.plan.cells[k_now:] if k_now < len(self.plan.cells) else None
@@ -296,6 +359,7 @@ class _Run:
         self.replans.append(entry)
         if entry["used"]:
             self.plan, self.plan_t0 = new, t
+            self.in_force = (rest.robot_radius, rest.constraints.separation)
             self.paused = False
         elif new is None and reason == "detection":  # the old plan runs into the stuck robot
             self.held, self.hold_reason = True, f"re-plan at t = {t:.4g} ({reason}) failed: {entry['error']}"
@@ -325,6 +389,29 @@ class _Run:
                             f"group is held")
         self.u_prev = np.zeros_like(self.q)
         return False
+
+    def _estimate(self, g_b, g_now, counted):
+        """The robots' estimate of g at this period (:class:`Estimator`): the last estimate moved by
+        the law's step, corrected by the gain times the broadcast's innovation against the
+        prediction for the period it was measured in. Restarts from the broadcast (extrapolated
+        over the delay) when the counted robots change or before any usable estimate; None when
+        that is outside G too (the caller's fallbacks apply)."""
+        ab, delay = self.ab, self.faults.delay
+        key = counted.tobytes()
+        if self.g_hat is None or key != self.est_group or self.step is None:
+            self.est_group, self.priors, self.samples = key, [], 1
+            self.g_hat = g_now if ab.spread_valid(ab.unpack(g_now)[1])[0] else None
+            return self.g_hat
+        M, c = self.step
+        mu, S = ab.unpack(self.g_hat)
+        prior = ab.pack_spread(M @ mu + c, ab.moved_spread(S, M))
+        self.priors.append(prior)
+        del self.priors[: max(0, len(self.priors) - 1 - delay)]
+        then = self.priors[0] if len(self.priors) == delay + 1 else prior  # the prediction g_b is compared with
+        self.samples += 1  # the first broadcasts after a restart are averaged (gain 1/n) down to the gain
+        post = prior + max(self.est.gain, 1.0 / self.samples) * (g_b - then)
+        self.g_hat = post if ab.spread_valid(ab.unpack(post)[1])[0] else prior
+        return self.g_hat
 
     def _command(self, t, g):
         if self.held or self.paused:
@@ -381,7 +468,11 @@ class _Run:
         del self.history[: max(0, len(self.history) - 1 - f.delay)]
         g_now = g_b + f.delay * self.Tc * cmd_b  # extrapolated to now
         mu_b, S_b = self.ab.unpack(g_now)
-        if not self.ab.spread_valid(S_b)[0]:
+        estimate = self._estimate(g_b, g_now, counted) if self.est.gain < 1.0 else None
+        if estimate is not None:  # the law and the plan's command at the robots' estimate
+            mu_b, S_b = self.ab.unpack(estimate)
+            cmd_b = self._command(t, estimate) if f.predict else cmd_b
+        elif not self.ab.spread_valid(S_b)[0]:
             mu_b, S_b = self.ab.unpack(g_b)
         elif f.delay and f.predict:  # the robots hold the plan and a clock: its command now, at the prediction
             cmd_b = self._command(t, g_now)
@@ -394,6 +485,8 @@ class _Run:
             mu_dot, A = np.zeros(self.q.shape[1]), np.zeros((self.q.shape[1],) * 2)
         else:
             mu_dot, A = self.ab.gain(mu_b, S_b, cmd_b)
+        # the law's step as one affine map of every robot (what the estimate is predicted by)
+        self.step = (np.eye(A.shape[0]) + self.Tc * A, self.Tc * (mu_dot - A @ mu_b))
         # the law's command for every robot the node counts (what it expects them to do); the
         # robots that cannot move (stuck, dropped) do not
         u_cmd = np.where(counted[:, None], mu_dot + (self.q - mu_b) @ A.T, 0.0)
@@ -409,7 +502,8 @@ class _Run:
 
 def execute(mission: Mission, *, replan_every: float | None = None, faults: Faults | None = None,
             control_period: float | None = None, gains: Gains | None = None, detection: "Detection | None" = None,
-            buffer: float = 0.0, deadline: float | None = None) -> "ExecutionResult":
+            buffer: float = 0.0, deadline: float | None = None,
+            estimator: "Estimator | None" = None) -> "ExecutionResult":
     """Run a mission closed-loop with fault detection and receding-horizon re-planning.
 
     Parameters
@@ -436,6 +530,8 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
         in force). Default: the re-planning period (one knot spacing without scheduled re-plans).
         ``math.inf`` makes the run independent of the machine's speed and load (every re-plan is in
         time): what tests and replayable campaigns use.
+    estimator : Estimator, optional, keyword-only
+        How the robots estimate g from the broadcasts (default: each broadcast as received).
 
     Returns
     -------
@@ -469,7 +565,9 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
         deadline = replan_knots * knot_h if replan_knots else knot_h
     elif deadline != math.inf:
         deadline = as_positive(deadline, "deadline")
-    run = _Run(planned, plan, faults, Tc, gains, detection, replan_knots, deadline)
+    if estimator is not None and not isinstance(estimator, Estimator):
+        raise InputError(f"estimator must be a groupplan.Estimator; got {type(estimator).__name__}")
+    run = _Run(planned, plan, faults, Tc, gains, detection, replan_knots, deadline, estimator)
     run.true_radius, run.buffer = mission.robot_radius, float(buffer)
     steps = int(round(mission.T / Tc))
     gs = np.empty((steps + 1, mission.abstraction.size))

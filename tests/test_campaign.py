@@ -45,7 +45,8 @@ def test_runs_are_checked_and_sweeps_override_the_file():
     for bad, named in [({"faults": {"stuck": 1.5}}, r"Run.faults\['stuck'\]"), ({"faults": {"delay": 1.5}}, "delay"),
                        ({"faults": {"noise": -0.1}}, "noise"), ({"jitter": -1.0}, "Run.jitter"),
                        ({"replan": 0.0}, "Run.replan"), ({"deadline": -1.0}, "Run.deadline"),
-                       ({"overrides": {"": 1}}, "Run.overrides")]:
+                       ({"overrides": {"": 1}}, "Run.overrides"), ({"estimator_gain": 0.0}, "Run.estimator_gain"),
+                       ({"estimator_gain": 1.5}, "Run.estimator_gain")]:
         with pytest.raises(gp.InputError, match=named):
             gp.campaign.Run("paper_tunnel", **bad)
     nested = gp.campaign.execute(gp.campaign.Run("paper_tunnel", overrides={"horizon.T.x": 1.0}))

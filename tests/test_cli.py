@@ -246,6 +246,7 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cl
         (("track", PAPER, "--plan", out, "--buffer", "0.03", "--out", tmp_path / "t"), "--buffer"),
         (("track", PAPER, "--plan", out, "--detect-periods", "3", "--out", tmp_path / "t"), "--detect-periods"),
         (("track", PAPER, "--plan", out, "--no-predict", "--out", tmp_path / "t"), "--no-predict"),
+        (("track", PAPER, "--plan", out, "--estimator-gain", "0.05", "--out", tmp_path / "t"), "--estimator-gain"),
     ]
     for args, named in cases:
         code, _, err = cli(*args)

@@ -291,6 +291,100 @@ def test_a_re_plan_of_robots_closer_than_the_buffer_is_a_valid_mission(tunnel):
     run.q = run.q.copy()
     run.q[1] = run.q[0] + [0.21, 0.0]  # closer than 0.23 (separation + buffer), farther than 0.2
     rest = run._remaining(0.0)
-    assert rest.constraints.separation == pytest.approx(0.21, abs=1e-8)
+    # the pair's distance less the slack a re-plan leaves (execution.BUFFER_SLACK of the buffer)
+    from groupplan.execution import BUFFER_SLACK
+
+    assert rest.constraints.separation == pytest.approx(0.21 - BUFFER_SLACK * 0.03, abs=1e-8)
     assert 2 * rest.robot_radius <= rest.constraints.separation
     assert rest.robot_radius >= tunnel.robot_radius
+
+
+@pytest.mark.slow  # the buffered obstacle_field plan and seven re-plans: about 30 s
+def test_obstacle_field_under_noise_and_delay_re_plans_and_stays_in_free_space():
+    """The campaign's noise + delay run of obstacle_field, seed 19 (re-plans never late), with the
+    campaign's estimator. Two faults found there, each with its own test below or here:
+
+    * a re-plan asked for all of the buffered separation the robots had (a 1e-9 m hair below the
+      measured closest pair): the pair starts on its bound, and when it is approaching, the rows
+      between the first two knots cannot stop the dip: "after 8 rounds a pair still comes 3.06e-06
+      closer than 0.248732", three of seven re-plans refused. Now a re-plan leaves
+      ``execution.BUFFER_SLACK`` of the buffer as room;
+    * broadcast noise of 0.02 moved robots up to 4.4 cm from the plan, more than the 2.5 cm
+      clearance buffer (a robot 1.1 mm outside the free space at t = 1.23). The robots' estimator
+      (gain 0.05) averages it."""
+    row_run = gp.campaign.Run("obstacle_field", seed=19, faults={"noise": 0.02, "delay": 3}, replan=0.5,
+                              buffer=0.05, deadline=math.inf)
+    from groupplan.campaign import _document, _faults
+    from groupplan.problem import problem_from_dict
+
+    mission = problem_from_dict(_document(row_run), source="seed 19")
+    faults = _faults(row_run, mission, np.random.default_rng(19))
+    result = gp.execute(mission, replan_every=0.5, faults=faults, buffer=0.05, deadline=math.inf,
+                        estimator=gp.Estimator(0.05))
+    refused = [(r["t"], r.get("error", "")) for r in result.replans if r["status"] not in ("optimal", "skipped")]
+    assert not refused, refused
+    assert len(result.replans) == 8  # the start and one every 0.5 s of the 4 s mission, t = 0.5 .. 3.5
+    # the margin left of the 2.5 cm clearance buffer: measured 2.1 cm tracking the first plan
+    assert result.passed and result.min_clearance > 0.005, result.promises
+
+
+def test_an_estimator_without_noise_changes_nothing(tunnel):
+    """The estimate is predicted by the law's own affine step, which is exact for robots that obey
+    (Euler moves every robot by q -> M q + c, so mu -> M mu + c and Sigma -> M Sigma M^T): without
+    noise the estimate is g itself and the run is the run without an estimator, to rounding."""
+    plain = gp.execute(tunnel, replan_every=0.5)
+    averaged = gp.execute(tunnel, replan_every=0.5, estimator=gp.Estimator(0.05))
+    assert averaged.passed
+    assert averaged.energy == pytest.approx(plain.energy, rel=1e-9)
+    assert np.max(np.abs(averaged.g - plain.g)) < 1e-9
+
+
+def test_the_estimate_averages_white_broadcast_noise_by_the_gains_factor(tunnel):
+    """A constant-gain estimator with an exact prediction has an error e' = (1 - a) M e + a n with
+    M ~ I (one control period's step): its variance is a / (2 - a) of the broadcast noise's
+    (1/9 at a = 0.2, a standard deviation 1/3 of it). Measured over the tunnel run's 200
+    periods x 5 components (after the first 20 periods, while the start's averaging settles); 25 %
+    tolerance for a sample whose terms are correlated over about 1 / a periods."""
+    from groupplan.execution import Detection, _Run
+    from groupplan.planner import plan as plan_mission
+
+    plan = plan_mission(tunnel)
+    sigma, a = 0.02, 0.2
+    run = _Run(tunnel, plan, gp.Faults(broadcast_noise=sigma, seed=3), 0.01, gp.Gains(2.0, 2.0,
+               abstraction=tunnel.abstraction), Detection(), 0, math.inf, gp.Estimator(a))
+    errors = []
+    for k in range(int(round(tunnel.T / 0.01))):
+        g = run.period(k)
+        errors.append(run.g_hat - g)
+    ratio = np.std(np.array(errors)[20:]) / sigma
+    assert ratio == pytest.approx(math.sqrt(a / (2 - a)), rel=0.25)
+
+
+def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
+    """A scheduled re-plan asks for as much of the buffer as the robots have; when that is less
+    than the plan in force was made with, the plan in force stays (it keeps more margin, and
+    nothing new is in its way): re-planning would ratchet the buffer down each time noise brings
+    a robot close. A re-plan after a detection is still made, with what the robots have."""
+    from groupplan.execution import Detection, _Run
+    from groupplan.planner import plan as plan_mission
+
+    c = tunnel.constraints
+    planned = tunnel.replace(robot_radius=tunnel.robot_radius + 0.015, constraints=c.replace(separation=c.separation + 0.03))
+    plan = plan_mission(planned)
+    run = _Run(planned, plan, gp.Faults(), 0.01, gp.Gains(2.0, 2.0, abstraction=tunnel.abstraction), Detection(), 25,
+               math.inf)
+    run.true_radius, run.buffer = tunnel.robot_radius, 0.03
+    run.q = run.q.copy()
+    run._replan(0.0, "schedule")  # the start: all of the buffer is there
+    assert run.replans[-1]["status"] == "optimal" and run.replans[-1]["used"]
+    run.q[1] = run.q[0] + [0.21, 0.0]  # closer than 0.23 (separation + buffer), farther than 0.2
+    before = run.plan
+    run._replan(0.0, "schedule")
+    entry = run.replans[-1]
+    assert entry["status"] == "skipped" and not entry["used"] and run.plan is before
+    assert "separation 0.207 < 0.23" in entry["error"], entry
+    # after a detection the re-plan is made with what the robots have (here the tunnel cannot hold
+    # a formation whose closest pair may only shrink to 0.207: the planner says so, not the skip)
+    run._replan(0.0, "detection")
+    entry = run.replans[-1]
+    assert entry["status"] == "infeasible" and "must stay >= 0.207" in entry["error"], entry
