@@ -17,7 +17,9 @@ the mission (remaining time, same target, the waypoints still ahead, every const
 obstacles) from the measured state, warm from the previous plan, and broadcasts the new plan;
 between re-plans the robots track it with the decoupled law and the feedback of eq. 24-27. A
 re-plan slower than the re-planning period misses its deadline: the old plan stays in force and
-the miss is counted, as it stays when a scheduled re-plan fails. From a declaration until a
+the miss is counted, as it stays when a scheduled re-plan fails or would have less of the
+``buffer`` than the plan in force (then it is skipped). With an :class:`Estimator` the robots
+average the broadcast group state (predicted by the law's own step). From a declaration until a
 re-plan for the new group is in force, the group is **paused** (commanded to stand still): the old
 plan would drive the robots behind a stuck robot into it, and after a loss its feedback would
 force the counted robots' moments onto those planned for the whole group. The robots still move while the node watches
@@ -118,7 +120,9 @@ class ExecutionResult(KeepsPromises):
     detections : list of (t, robot, kind)
         ``kind`` is "stuck" or "lost", ``t`` when the node declared it.
     replans : list of dict
-        Each re-plan: when, why, how long it took, its status, whether it met its deadline.
+        Each re-plan: when, why, how long it took, its status ("skipped" for a scheduled re-plan
+        that would have lowered the buffer, with the reason in "error"), whether it met its
+        deadline and was used.
     held : bool
         A re-planned mission was infeasible and the group was held where it was.
     rejected_broadcasts : int
@@ -544,29 +548,11 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
     gains = gains if gains is not None else Gains(mission.tracking.K_mu, mission.tracking.k_sigma,
                                                   abstraction=mission.abstraction)
     as_positive(buffer, "buffer", allow_zero=True)
-    planned = mission
-    if buffer:
-        c = mission.constraints
-        planned = mission.replace(robot_radius=mission.robot_radius + 0.5 * buffer,
-                                  constraints=c.replace(separation=(c.separation or 2 * mission.robot_radius) + buffer))
-    plan = plan_mission(planned)
-    knot_h = plan.knot_spacing
-    if control_period is not None:
-        Tc = as_positive(control_period, "control_period")
-    else:
-        Tc = mission.tracking.control_period or control_period_for(plan)
-    per_knot = knot_h / Tc
-    if round(per_knot) < 1 or abs(per_knot - round(per_knot)) > 1e-9 * per_knot:
-        raise InputError(f"control_period = {Tc:g} s must divide the knot spacing {knot_h:g} s (re-plans start on "
-                         f"knots): use {control_period_for(plan, min(Tc, knot_h)):g} s or another divisor",
-                         key="tracking.control_period")
-    replan_knots = 0 if replan_every is None else max(1, int(round(as_positive(replan_every, "replan_every") / knot_h)))
-    if deadline is None:
-        deadline = replan_knots * knot_h if replan_knots else knot_h
-    elif deadline != math.inf:
-        deadline = as_positive(deadline, "deadline")
     if estimator is not None and not isinstance(estimator, Estimator):
         raise InputError(f"estimator must be a groupplan.Estimator; got {type(estimator).__name__}")
+    planned = _buffered(mission, buffer)
+    plan = plan_mission(planned)
+    Tc, replan_knots, deadline = _timing(mission, plan, control_period, replan_every, deadline)
     run = _Run(planned, plan, faults, Tc, gains, detection, replan_knots, deadline, estimator)
     run.true_radius, run.buffer = mission.robot_radius, float(buffer)
     steps = int(round(mission.T / Tc))
@@ -593,6 +579,36 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
                            min_clearance=run.worst_clear, closest_pair=run.worst_pair, target_error=target_error,
                            q_final=run.q, counted=counted, rejected_broadcasts=run.rejected, promises=promises,
                            obstacles=run.obstacles)
+
+
+def _buffered(mission, buffer):
+    """The mission as first planned: ``buffer`` more separation and robot diameter."""
+    if not buffer:
+        return mission
+    c = mission.constraints
+    return mission.replace(robot_radius=mission.robot_radius + 0.5 * buffer,
+                           constraints=c.replace(separation=(c.separation or 2 * mission.robot_radius) + buffer))
+
+
+def _timing(mission, plan, control_period, replan_every, deadline):
+    """Control period (dividing the plan's knot spacing), knots between scheduled re-plans, and
+    the re-plans' deadline (s)."""
+    knot_h = plan.knot_spacing
+    if control_period is not None:
+        Tc = as_positive(control_period, "control_period")
+    else:
+        Tc = mission.tracking.control_period or control_period_for(plan)
+    per_knot = knot_h / Tc
+    if round(per_knot) < 1 or abs(per_knot - round(per_knot)) > 1e-9 * per_knot:
+        raise InputError(f"control_period = {Tc:g} s must divide the knot spacing {knot_h:g} s (re-plans start on "
+                         f"knots): use {control_period_for(plan, min(Tc, knot_h)):g} s or another divisor",
+                         key="tracking.control_period")
+    replan_knots = 0 if replan_every is None else max(1, int(round(as_positive(replan_every, "replan_every") / knot_h)))
+    if deadline is None:
+        deadline = replan_knots * knot_h if replan_knots else knot_h
+    elif deadline != math.inf:
+        deadline = as_positive(deadline, "deadline")
+    return Tc, replan_knots, deadline
 
 
 def _promises(mission, run, target_error, deadline):

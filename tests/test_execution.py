@@ -173,6 +173,11 @@ def test_execute_validates_its_arguments(tunnel):
         gp.execute(tunnel, replan_every=-1.0)
     with pytest.raises(gp.InputError, match="Detection.periods"):
         gp.Detection(periods=0)
+    for bad in (0.0, -0.5, 1.5, float("nan"), "0.1", True):
+        with pytest.raises(gp.InputError, match="Estimator.gain"):
+            gp.Estimator(bad)
+    with pytest.raises(gp.InputError, match="estimator must be a groupplan.Estimator; got float"):
+        gp.execute(tunnel, estimator=0.2)
 
 
 @pytest.mark.slow  # executes or tracks whole runs: over a second
