@@ -303,6 +303,7 @@ def cmd_execute(args, rep, mission):
     row = result.summary_row()
     summary = {"problem": mission.name, "execute": {**row, "gains": {"K_mu": gains.K_mu.tolist(),
                                                                      "k_sigma": gains.k_sigma.tolist()},
+                                                     "estimator_gain": args.estimator_gain, "buffer": args.buffer,
                                                      "detections": [list(d) for d in result.detections],
                                                      "replans": result.replans,
                                                      "promises": {p.name: p.to_dict() for p in result.promises}},
@@ -314,7 +315,8 @@ def cmd_execute(args, rep, mission):
         raise _Broken(f"{len(result.broken)} promise(s) broken; first: {result.broken[0].line()}")
     if not args.json:
         median = f" (median {row['replan_median_s']:.3f} s)" if row["replans"] else ""
-        print(f"executed {mission.name}: every promise kept; {row['replans']} re-plans{median}")
+        skipped = f", {row['skipped']} skipped (the plan in force kept more buffer)" if row["skipped"] else ""
+        print(f"executed {mission.name}: every promise kept; {row['replans']} re-plans{median}{skipped}")
     return EXIT_OK
 
 

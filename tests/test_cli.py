@@ -256,10 +256,12 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cl
 
 @pytest.mark.slow  # plans and tracks (or runs the command line twice): a few seconds
 def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path):
-    res = run("track", PAPER, "--replan", "0.5", "--json", "--K-mu", "3", "--out", tmp_path / "r")
+    res = run("track", PAPER, "--replan", "0.5", "--json", "--K-mu", "3", "--estimator-gain", "0.2", "--noise", "0.01",
+              "--out", tmp_path / "r")
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)  # the whole of stdout, strict JSON (no NaN, no trailing line)
     assert summary["execute"]["passed"] and summary["execute"]["gains"] == {"K_mu": [[3.0, 0.0], [0.0, 3.0]], "k_sigma": [2.0]}
+    assert summary["execute"]["estimator_gain"] == 0.2 and summary["execute"]["buffer"] == 0.0
     res = run("plan", PAPER, "--out", tmp_path / "p", "--no-track")
     assert res.returncode == 0 and "every promise kept" not in res.stdout and "not tracked" in res.stdout
 
