@@ -623,3 +623,15 @@ def test_unknown_ipopt_options_are_refused():
         gp.SolverOptions(ipopt={"max_itr": 3})
     with pytest.raises(gp.InputError, match=r"solver\.ipopt\.mu_init must be a number"):
         gp.SolverOptions(ipopt={"mu_init": "small"})
+
+
+def test_an_option_value_ipopt_refuses_is_bad_input_naming_it():
+    """A string option passes the allow-list by type only; IPOPT itself refuses a value it does not
+    know (a linear solver this build lacks). That was reported as 'IPOPT returned Invalid_Option
+    (status 'failed') after 10878976 iterations; try more solver.intervals' (an iteration count
+    IPOPT never set, and advice that cannot help): now bad input naming the option."""
+    tunnel = gp.missions.load("paper_tunnel")
+    bad = tunnel.replace(solver=tunnel.solver.replace(ipopt={"linear_solver": "ma27"}))
+    with pytest.raises(gp.InputError, match=r"solver\.ipopt: IPOPT refused .*linear_solver = 'ma27'") as err:
+        gp.plan(bad)
+    assert "iterations" not in str(err.value) and err.value.key == "solver.ipopt"

@@ -798,6 +798,11 @@ class GroupOCP:
                     info={}, q0=st.q)
 
     def _failure(self, plan):
+        if plan.ipopt_status == "Invalid_Option":  # before any iteration: a value IPOPT does not know
+            given = ", ".join(f"{k} = {v!r}" for k, v in self.mission.solver.ipopt.items()) or "none given"
+            return InputError(f"solver.ipopt: IPOPT refused an option value (Invalid_Option); the options passed "
+                              f"through: {given} (a string option takes one of IPOPT's own values; linear_solver "
+                              f"only the solvers this IPOPT build has, e.g. 'mumps')", key="solver.ipopt")
         worst = min(plan.margins.items(), key=lambda kv: kv[1]["min"]) if plan.margins else None
         if plan.status == "iteration_limit":
             where = (f"; at the last iterate the {worst[0]} constraint is off by {-worst[1]['min']:.4g} at "
