@@ -146,12 +146,16 @@ def test_a_scheduled_re_plan_that_fails_leaves_the_old_plan_in_force(tunnel, mon
 ])
 def test_one_seeded_run_per_fault_model_is_safe_and_on_target(faults, seed):
     """A seeded run of each fault model of the campaign (paper_tunnel, re-planning every 0.25 s
-    with 0.03 m of extra separation): every counted robot in the free space at every step, the
+    with 0.03 m of extra separation and the campaign's estimator; re-plans never late, so the run
+    is the same on any machine): every counted robot in the free space at every step, the
     separation kept (stuck robots included), the counted group on target. The seeds are ones whose
-    stuck robots are on the formation's edge (one inside it cannot be avoided, see above) and, for
-    all three faults, one in which the noise does not eat the 0.03 m buffer: `groupplan bench
-    faults` reports how often that happens (README)."""
-    row = gp.campaign.execute(gp.campaign.Run("paper_tunnel", seed=seed, faults=faults, replan=0.25, buffer=0.03))
+    stuck robots are on the formation's edge (one inside it cannot be avoided, see above):
+    `groupplan bench faults` reports how often that happens (README)."""
+    from groupplan.bench import BUFFER, ESTIMATOR_GAIN, REPLAN_EVERY
+
+    row = gp.campaign.execute(gp.campaign.Run("paper_tunnel", seed=seed, faults=faults, replan=REPLAN_EVERY["paper_tunnel"],
+                                              buffer=BUFFER["paper_tunnel"], estimator_gain=ESTIMATOR_GAIN,
+                                              deadline=math.inf))
     assert row["safe"] and row["reached"], row
 
 
