@@ -586,8 +586,12 @@ def _buffered(mission, buffer):
     if not buffer:
         return mission
     c = mission.constraints
-    return mission.replace(robot_radius=mission.robot_radius + 0.5 * buffer,
-                           constraints=c.replace(separation=(c.separation or 2 * mission.robot_radius) + buffer))
+    try:
+        return mission.replace(robot_radius=mission.robot_radius + 0.5 * buffer,
+                               constraints=c.replace(separation=(c.separation or 2 * mission.robot_radius) + buffer))
+    except InputError as exc:  # the buffered mission is not one: say that the buffer made it so
+        raise InputError(f"buffer = {buffer:g} m (planned with separation and robot diameter that much larger) "
+                         f"makes the mission invalid: {exc}", key="buffer") from None
 
 
 def _timing(mission, plan, control_period, replan_every, deadline):

@@ -182,6 +182,12 @@ def test_execute_validates_its_arguments(tunnel):
             gp.Estimator(bad)
     with pytest.raises(gp.InputError, match="estimator must be a groupplan.Estimator; got float"):
         gp.execute(tunnel, estimator=0.2)
+    # the tunnel's robots start 1.0 apart (radius 0.1): a 1.0 m buffer plans them with a 0.6 m
+    # radius. That was reported as the mission's own fault ("robots ... overlap ... less than 2
+    # robot_radius"), naming nothing the user set
+    with pytest.raises(gp.InputError, match=r"buffer = 1 m .* makes the mission invalid: .*overlap") as err:
+        gp.execute(tunnel, replan_every=0.5, buffer=1.0)
+    assert err.value.key == "buffer"
 
 
 @pytest.mark.slow  # executes or tracks whole runs: over a second
