@@ -88,16 +88,19 @@ class Estimator:
     Each control period the estimate is predicted by the law the robots applied: one Euler step
     of ``u_i = mu_dot + A (q_i - mu_b)`` maps every robot by ``q -> (I + Tc A) q + Tc (mu_dot - A
     mu_b)``, so the moments of robots that obey follow it exactly (``mu -> M mu + c``, ``Sigma ->
-    M Sigma M^T``). The newest broadcast then corrects it by ``gain`` times its innovation (the
-    broadcast less the prediction made for the period it was measured in, so a delay is taken into
-    account). The law is evaluated at the estimate and the plan's command there. After a restart
-    the first n broadcasts are averaged (gain 1/n until it reaches ``gain``).
+    M Sigma M^T``). The newest broadcast, measured d periods ago, corrects the estimate for that
+    period by ``gain`` times its innovation, and the corrected estimate is moved on to now by the
+    law's maps of the d periods since (exact: a delay costs nothing but the d newest
+    measurements). The law is evaluated at the estimate and the plan's command there. When the
+    counted robots change the estimate restarts from the first broadcast of the new group (until
+    then the broadcast is used as received), averaging the first n broadcasts (gain 1/n until it
+    reaches ``gain``).
 
     ``gain = 1`` (the default) uses each broadcast as received (extrapolated over the delay), as
     :func:`groupplan.track` does. A smaller gain averages white broadcast noise: its variance in
     the estimate is ``gain / (2 - gain)`` of the broadcast's (0.11 at 0.2), at the price of a lag of
     about ``Tc / gain`` when the group does not move as the law says (a robot stuck but not yet
-    declared; a declaration or loss restarts the estimate from the next broadcast)."""
+    declared)."""
 
     gain: float = 1.0
 
@@ -182,10 +185,11 @@ class _Run:
     def __init__(self, mission, plan, faults, Tc, gains, detection, replan_knots, deadline, estimator=None):
         self.m, self.faults, self.Tc, self.gains, self.det = mission, faults, Tc, gains, detection
         self.est = estimator if estimator is not None else Estimator()
-        self.g_hat = None  # the robots' estimate of g (with Estimator.gain < 1)
-        self.priors = []  # its predictions for the last delay + 1 periods
-        self.step = None  # (M, c): the affine map the law applied in the last period
+        self.g_hat = None  # the robots' estimate of g now (with Estimator.gain < 1)
+        self.lagged = None  # (period, estimate) at the period of the newest broadcast used
+        self.maps = {}  # period -> (M, c): the affine map the law applied to every robot then
         self.est_group = None  # the counted robots the estimate is of
+        self.samples = 0
         self.true_radius, self.buffer = mission.robot_radius, 0.0
         self.ab = mission.abstraction
         n = mission.n_robots
@@ -288,12 +292,16 @@ class _Run:
         # of it as the robots have now (never less than the mission's own separation)
         c, q = m.constraints, self.q[counted]
         changes = {}
+        self._have = (m.robot_radius, c.separation)  # the buffered radius and separation the robots have now
         if self.buffer:
             # the clearance buffer likewise: as much of it as the robots have now, each robot from
             # the walls and the group (its hull, which the plan keeps on one side of each obstacle)
             # from every obstacle
-            room = self._room(workspace, q) - BUFFER_SLACK * 0.5 * self.buffer
+            room = self._room(workspace, q)
+            have_r = self.true_radius + min(0.5 * self.buffer, max(0.0, room))
+            room -= BUFFER_SLACK * 0.5 * self.buffer
             changes["robot_radius"] = self.true_radius + min(0.5 * self.buffer, max(0.0, room))
+            self._have = (have_r, c.separation)
         if self.buffer and c.separation is not None:
             from scipy.spatial import cKDTree
 
@@ -303,20 +311,24 @@ class _Run:
             changes["constraints"] = c.replace(separation=sep)
             # robots that may come as close as sep are at most sep / 2 in radius (a mission's rule)
             changes["robot_radius"] = max(self.true_radius, min(changes["robot_radius"], 0.5 * sep))
+            have_sep = max(true_sep, min(c.separation, l_min))
+            self._have = (max(self.true_radius, min(self._have[0], 0.5 * have_sep)), have_sep)
         return m.replace(robots=q, T=T_left, workspace=workspace, waypoints=waypoints,
                          solver=m.solver.replace(intervals=K_left), name=f"{m.name} (t = {t:.3g})", **changes)
 
-    def _lower_buffer(self, rest):
-        """What a re-planned mission ``rest`` would give up of the buffer the plan in force was
-        made with (its robot radius, its separation), as a phrase; empty when nothing."""
-        radius, sep = self.in_force
-        hair = 1e-9 * self.m.workspace.extent
+    def _lower_buffer(self):
+        """How much less of the buffer the robots have now (as :meth:`_remaining` measured it,
+        before the slack a re-plan leaves) than the node holds them to, as a phrase; empty when
+        nothing. The node holds them to the whole buffer until a detection re-plan had to take
+        less."""
+        (radius, sep), (have_r, have_sep) = self.in_force, self._have
+        hair = 1e-5 * self.m.workspace.extent  # _room's own hair, and rounding
         out = []
-        if rest.robot_radius < radius - hair:
-            out.append(f"robot radius {rest.robot_radius:.4g} < {radius:.4g}")
-        if sep is not None and rest.constraints.separation < sep - hair:
-            out.append(f"separation {rest.constraints.separation:.4g} < {sep:.4g}")
-        return (" and ".join(out) + " (the robots' room now)") if out else ""
+        if have_r < radius - hair:
+            out.append(f"room for a robot radius of {have_r:.4g} < {radius:.4g}")
+        if sep is not None and have_sep < sep - hair:
+            out.append(f"closest pair {have_sep:.4g} < {sep:.4g}")
+        return (" and ".join(out) + " (the robots now)") if out else ""
 
     def _room(self, workspace, q):
         """How much more than the true radius the counted robots q have now: the smallest clearance
@@ -338,7 +350,7 @@ class _Run:
         entry = {"t": t, "reason": reason, "n": int((~self.declared).sum())}
         try:
             rest = self._remaining(t)
-            lower = self._lower_buffer(rest)
+            lower = self._lower_buffer()
             if reason == "schedule" and lower:
                 # nothing new is in the way, and the plan in force keeps more margin than a re-plan
                 # from here could: it stays (re-planning would ratchet the buffer down each time
@@ -363,7 +375,9 @@ class _Run:
         self.replans.append(entry)
         if entry["used"]:
             self.plan, self.plan_t0 = new, t
-            self.in_force = (rest.robot_radius, rest.constraints.separation)
+            if reason == "detection":  # what the robots had is what later re-plans are held to
+                (r0, s0), (r1, s1) = self.in_force, self._have
+                self.in_force = (min(r0, r1), None if s0 is None else min(s0, s1))
             self.paused = False
         elif new is None and reason == "detection":  # the old plan runs into the stuck robot
             self.held, self.hold_reason = True, f"re-plan at t = {t:.4g} ({reason}) failed: {entry['error']}"
@@ -394,28 +408,47 @@ class _Run:
         self.u_prev = np.zeros_like(self.q)
         return False
 
-    def _estimate(self, g_b, g_now, counted):
-        """The robots' estimate of g at this period (:class:`Estimator`): the last estimate moved by
-        the law's step, corrected by the gain times the broadcast's innovation against the
-        prediction for the period it was measured in. Restarts from the broadcast (extrapolated
-        over the delay) when the counted robots change or before any usable estimate; None when
-        that is outside G too (the caller's fallbacks apply)."""
-        ab, delay = self.ab, self.faults.delay
+    def _moved(self, g, k_from, k_to):
+        """g moved by the law's maps of the periods k_from .. k_to - 1 (exact for robots that obey;
+        a period without a map is one in which the robots stood still)."""
+        ab = self.ab
+        for j in range(k_from, k_to):
+            if j in self.maps:
+                M, c = self.maps[j]
+                mu, S = ab.unpack(g)
+                g = ab.pack_spread(M @ mu + c, ab.moved_spread(S, M))
+        return g
+
+    def _estimate(self, k, g_b, k_b, key_b, counted):
+        """The robots' estimate of g at period k (:class:`Estimator`). The broadcast g_b was
+        measured at period k_b of the counted robots ``key_b``: the estimate for k_b (the last one
+        moved on by the law's maps) is corrected by the gain times g_b's innovation, then moved on
+        to k by the maps of the periods in between, so a delay is taken into account exactly.
+        Restarts (averaging the first n broadcasts) when the counted robots change; None while the
+        newest broadcast is of another group, or when the estimate leaves G (the caller's
+        fallbacks apply)."""
+        ab = self.ab
         key = counted.tobytes()
-        if self.g_hat is None or key != self.est_group or self.step is None:
-            self.est_group, self.priors, self.samples = key, [], 1
-            self.g_hat = g_now if ab.spread_valid(ab.unpack(g_now)[1])[0] else None
-            return self.g_hat
-        M, c = self.step
-        mu, S = ab.unpack(self.g_hat)
-        prior = ab.pack_spread(M @ mu + c, ab.moved_spread(S, M))
-        self.priors.append(prior)
-        del self.priors[: max(0, len(self.priors) - 1 - delay)]
-        then = self.priors[0] if len(self.priors) == delay + 1 else prior  # the prediction g_b is compared with
-        self.samples += 1  # the first broadcasts after a restart are averaged (gain 1/n) down to the gain
-        post = prior + max(self.est.gain, 1.0 / self.samples) * (g_b - then)
-        self.g_hat = post if ab.spread_valid(ab.unpack(post)[1])[0] else prior
-        return self.g_hat
+        if key_b != key:  # a broadcast of the group before a declaration: not of these robots
+            self.lagged = None
+            return None
+        if self.lagged is None or self.est_group != key:
+            self.est_group, self.samples, post = key, 1, g_b
+        else:
+            k_lag, g_lag = self.lagged
+            prior = self._moved(g_lag, k_lag, k_b)
+            self.samples += 1  # the first broadcasts after a restart are averaged (gain 1/n) down to the gain
+            post = prior + max(self.est.gain, 1.0 / self.samples) * (g_b - prior)
+            if not ab.spread_valid(ab.unpack(post)[1])[0]:
+                post = prior
+        now = self._moved(post, k_b, k)
+        if not (ab.spread_valid(ab.unpack(post)[1])[0] and ab.spread_valid(ab.unpack(now)[1])[0]):
+            self.lagged = None
+            return None
+        self.lagged, self.g_hat = (k_b, post), now
+        for j in [j for j in self.maps if j < k_b]:  # no broadcast older than k_b comes
+            del self.maps[j]
+        return now
 
     def _command(self, t, g):
         if self.held or self.paused:
@@ -467,12 +500,12 @@ class _Run:
         f = self.faults
         g_meas = g + (self.rng.normal(scale=f.broadcast_noise, size=g.size) if f.broadcast_noise else 0.0)
         cmd = self._command(t, g_meas)
-        self.history.append((g_meas, cmd))
-        g_b, cmd_b = self.history[max(0, len(self.history) - 1 - f.delay)]
+        self.history.append((g_meas, cmd, k, counted.tobytes()))
+        g_b, cmd_b, k_b, key_b = self.history[max(0, len(self.history) - 1 - f.delay)]
         del self.history[: max(0, len(self.history) - 1 - f.delay)]
         g_now = g_b + f.delay * self.Tc * cmd_b  # extrapolated to now
         mu_b, S_b = self.ab.unpack(g_now)
-        estimate = self._estimate(g_b, g_now, counted) if self.est.gain < 1.0 else None
+        estimate = self._estimate(k, g_b, k_b, key_b, counted) if self.est.gain < 1.0 else None
         if estimate is not None:  # the law and the plan's command at the robots' estimate
             mu_b, S_b = self.ab.unpack(estimate)
             cmd_b = self._command(t, estimate) if f.predict else cmd_b
@@ -489,8 +522,9 @@ class _Run:
             mu_dot, A = np.zeros(self.q.shape[1]), np.zeros((self.q.shape[1],) * 2)
         else:
             mu_dot, A = self.ab.gain(mu_b, S_b, cmd_b)
-        # the law's step as one affine map of every robot (what the estimate is predicted by)
-        self.step = (np.eye(A.shape[0]) + self.Tc * A, self.Tc * (mu_dot - A @ mu_b))
+        # the law's step as one affine map of every robot (what the estimate is moved on by)
+        if self.est.gain < 1.0:
+            self.maps[k] = (np.eye(A.shape[0]) + self.Tc * A, self.Tc * (mu_dot - A @ mu_b))
         # the law's command for every robot the node counts (what it expects them to do); the
         # robots that cannot move (stuck, dropped) do not
         u_cmd = np.where(counted[:, None], mu_dot + (self.q - mu_b) @ A.T, 0.0)

@@ -375,6 +375,33 @@ def test_the_estimate_averages_white_broadcast_noise_by_the_gains_factor(tunnel)
     assert ratio == pytest.approx(math.sqrt(a / (2 - a)), rel=0.25)
 
 
+@pytest.mark.parametrize("delay", [3, 8])
+def test_with_a_delay_the_estimate_is_exact_without_noise_and_restarts_for_a_new_group(tunnel, delay):
+    """The broadcast measured d periods ago corrects the estimate for that period, which the law's
+    maps of the d periods since then move on to now: without noise the estimate is g itself at
+    every period, whatever the delay. (Before, the correction was compared with a prediction that
+    had not seen the corrections since and was applied d + 1 times: at delay 8 and gain 0.2 the
+    estimate's error grew to about 400.) After a loss the broadcasts still in flight are of the
+    old group: the estimate waits for one of the new group, then is exact again."""
+    from groupplan.execution import Detection, _Run
+    from groupplan.planner import plan as plan_mission
+
+    plan = plan_mission(tunnel)
+    faults = gp.Faults(delay=delay, dropouts=((0.8, (3,)),))
+    run = _Run(tunnel, plan, faults, 0.01, gp.Gains(2.0, 2.0, abstraction=tunnel.abstraction), Detection(), 0,
+               math.inf, gp.Estimator(0.2))
+    errors, waited = [], 0
+    for k in range(int(round(tunnel.T / 0.01))):
+        g = run.period(k)
+        if run.g_hat is not None and run.lagged is not None and run.est_group == (~run.declared).tobytes():
+            errors.append(np.max(np.abs(run.g_hat - g)))
+        elif k >= 80:  # the loss is declared at t = 0.8, before that period's measurement
+            waited += 1
+    assert run.detections == [(pytest.approx(0.8), 3, "lost")]
+    assert waited == delay  # the periods whose newest broadcast was of the old group
+    assert max(errors) < 1e-9  # the maps are exact: rounding only
+
+
 def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
     """A scheduled re-plan asks for as much of the buffer as the robots have; when that is less
     than the plan in force was made with, the plan in force stays (it keeps more margin, and
@@ -383,6 +410,11 @@ def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
     from groupplan.execution import Detection, _Run
     from groupplan.planner import plan as plan_mission
 
+    # without faults the robots keep their buffer (their closest pair and radius ride on its
+    # bound): no re-plan is skipped. (Before, the slack was counted against the robots: re-plans
+    # at 1.25, 1.5 and 1.75 s were skipped, "robot radius 0.1137 < 0.115", with 0.0152 of room.)
+    nominal = gp.execute(tunnel, replan_every=0.25, buffer=0.03)
+    assert nominal.passed and [r["status"] for r in nominal.replans[1:]] == ["optimal"] * 7
     c = tunnel.constraints
     planned = tunnel.replace(robot_radius=tunnel.robot_radius + 0.015, constraints=c.replace(separation=c.separation + 0.03))
     plan = plan_mission(planned)
@@ -397,7 +429,7 @@ def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
     run._replan(0.0, "schedule")
     entry = run.replans[-1]
     assert entry["status"] == "skipped" and not entry["used"] and run.plan is before
-    assert "separation 0.207 < 0.23" in entry["error"], entry
+    assert "closest pair 0.21 < 0.23" in entry["error"], entry
     # after a detection the re-plan is made with what the robots have (here the tunnel cannot hold
     # a formation whose closest pair may only shrink to 0.207: the planner says so, not the skip)
     run._replan(0.0, "detection")
