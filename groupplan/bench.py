@@ -344,7 +344,7 @@ BUFFER = {"paper_tunnel": 0.03, "s_bend": 0.05, "obstacle_field": 0.05}
 #: The re-planning runs' estimator gain (:class:`groupplan.Estimator`): white broadcast noise of
 #: 0.02 took obstacle_field's robots 2.5-4.4 cm outside the free space open loop (30 seeds), more
 #: than its 2.5 cm clearance buffer; averaged at 0.05 (variance 0.026 of the broadcast's), seed 19
-#: tracking the buffered plan keeps 2.1 cm of the buffer (0.47 cm at gain 0.2).
+#: tracking the buffered plan keeps 2.0 cm of the buffer (0.92 cm at gain 0.2).
 ESTIMATOR_GAIN = 0.05
 
 
