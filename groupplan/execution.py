@@ -214,7 +214,9 @@ class _Run:
         self.detections, self.replans = [], [{"t": 0.0, "reason": "start", "seconds": plan.solve_time,
                                               "status": plan.status, "used": True, "missed": False, "n": n}]
         self.pending = False
-        self.in_force = (mission.robot_radius, mission.constraints.separation)  # the plan in force's buffer
+        # the buffered radius and separation scheduled re-plans hold the robots to (all of the buffer
+        # until a detection re-plan had to take less)
+        self.in_force = (mission.robot_radius, mission.constraints.separation)
         self.held, self.hold_reason = False, ""
         self.paused = False  # a robot declared stuck or lost and not yet planned around
         self.energy = 0.0

@@ -288,22 +288,27 @@ def test_noise_and_delay_keep_obstacle_field_in_free_space():
     assert row["min_clearance"] > 0.01
 
 
+def _buffered_tunnel_run(tunnel, buffer=0.03):
+    """A run of the tunnel as execute starts it with ``buffer`` (first plan made, no period run),
+    re-planning every 25 knots."""
+    from groupplan.execution import Detection, _Run, _buffered
+    from groupplan.planner import plan as plan_mission
+
+    planned = _buffered(tunnel, buffer)
+    run = _Run(planned, plan_mission(planned), gp.Faults(), 0.01, gp.Gains(2.0, 2.0, abstraction=tunnel.abstraction),
+               Detection(), 25, math.inf)
+    run.true_radius, run.buffer = tunnel.robot_radius, buffer
+    run.q = run.q.copy()
+    return run
+
+
 def test_a_re_plan_of_robots_closer_than_the_buffer_is_a_valid_mission(tunnel):
     """A re-plan asks for as much of the buffer as the robots have. When the closest pair has less
     than the buffered separation, the re-plan's separation drops towards the mission's own, and
     the buffered robot radius must drop with it (a mission refuses a separation below two radii):
     the paper tunnel's separation is exactly two radii, so its re-plans failed with 'must be >= 2
     robot_radius' whenever noise had brought two robots within separation + buffer."""
-    from groupplan.execution import Detection, _Run
-    from groupplan.planner import plan as plan_mission
-
-    c = tunnel.constraints
-    planned = tunnel.replace(robot_radius=tunnel.robot_radius + 0.015, constraints=c.replace(separation=c.separation + 0.03))
-    plan = plan_mission(planned)
-    run = _Run(planned, plan, gp.Faults(), 0.01, gp.Gains(2.0, 2.0, abstraction=tunnel.abstraction), Detection(), 25,
-               math.inf)
-    run.true_radius, run.buffer = tunnel.robot_radius, 0.03
-    run.q = run.q.copy()
+    run = _buffered_tunnel_run(tunnel)
     run.q[1] = run.q[0] + [0.21, 0.0]  # closer than 0.23 (separation + buffer), farther than 0.2
     rest = run._remaining(0.0)
     # the pair's distance less the slack a re-plan leaves (execution.BUFFER_SLACK of the buffer)
@@ -407,21 +412,12 @@ def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
     than the plan in force was made with, the plan in force stays (it keeps more margin, and
     nothing new is in its way): re-planning would ratchet the buffer down each time noise brings
     a robot close. A re-plan after a detection is still made, with what the robots have."""
-    from groupplan.execution import Detection, _Run
-    from groupplan.planner import plan as plan_mission
-
     # without faults the robots keep their buffer (their closest pair and radius ride on its
     # bound): no re-plan is skipped. (Before, the slack was counted against the robots: re-plans
     # at 1.25, 1.5 and 1.75 s were skipped, "robot radius 0.1137 < 0.115", with 0.0152 of room.)
     nominal = gp.execute(tunnel, replan_every=0.25, buffer=0.03)
     assert nominal.passed and [r["status"] for r in nominal.replans[1:]] == ["optimal"] * 7
-    c = tunnel.constraints
-    planned = tunnel.replace(robot_radius=tunnel.robot_radius + 0.015, constraints=c.replace(separation=c.separation + 0.03))
-    plan = plan_mission(planned)
-    run = _Run(planned, plan, gp.Faults(), 0.01, gp.Gains(2.0, 2.0, abstraction=tunnel.abstraction), Detection(), 25,
-               math.inf)
-    run.true_radius, run.buffer = tunnel.robot_radius, 0.03
-    run.q = run.q.copy()
+    run = _buffered_tunnel_run(tunnel)
     run._replan(0.0, "schedule")  # the start: all of the buffer is there
     assert run.replans[-1]["status"] == "optimal" and run.replans[-1]["used"]
     run.q[1] = run.q[0] + [0.21, 0.0]  # closer than 0.23 (separation + buffer), farther than 0.2
