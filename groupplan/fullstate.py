@@ -76,10 +76,21 @@ def _build(mission, K, T, schedule, pairs, constrained):
     moments_equal(K, mission.target, "target")
     if not constrained:
         return nlp, energy, Q
-    ws = mission.workspace
-    cells = ws.free_cells
     for wp in mission.waypoints:
         moments_equal(int(round(wp.t / T * K)), wp, wp.name)
+    _containment(nlp, mission, Q, schedule)
+    _motion_limits(nlp, mission, Q, h)
+    _pair_rows(nlp, mission.constraints.separation, Q, pairs)
+    return nlp, energy, Q
+
+
+def _containment(nlp, mission, Q, schedule):
+    """Every robot in its scheduled cell at both knots of every interval, and clear of every
+    obstacle through a line of its own (an angle variable per robot, obstacle and interval)."""
+    import casadi as ca
+
+    r, K, N = mission.robot_radius, len(Q) - 1, Q[0].shape[1]
+    cells = mission.workspace.free_cells
     for j in range(K):
         for k in (j, j + 1):
             if k == 0:
@@ -90,17 +101,24 @@ def _build(mission, K, T, schedule, pairs, constrained):
                 P = Q[k][:, who]
                 nlp.geq(ca.vec(ca.repmat(ca.DM(cell.b), 1, len(who)) - ca.DM(cell.A) @ P) - r, "corridor",
                         (f"{cell.name}", k))
-    obstacles = ws.obstacles
-    if obstacles:
-        TH = nlp.var("theta", len(obstacles) * N, K)
-        for o, obs in enumerate(obstacles):
-            for j in range(K):
-                for i in range(N):
-                    th = TH[o * N + i, j]
-                    n = ca.vertcat(ca.cos(th), ca.sin(th))
-                    for k in (j, j + 1):
-                        nlp.geq(obs.near_side(n) - ca.dot(n, Q[k][:, i]) - r, "obstacles", (obs.name, k))
-    c = mission.constraints
+    obstacles = mission.workspace.obstacles
+    if not obstacles:
+        return
+    TH = nlp.var("theta", len(obstacles) * N, K)
+    for o, obs in enumerate(obstacles):
+        for j in range(K):
+            for i in range(N):
+                th = TH[o * N + i, j]
+                n = ca.vertcat(ca.cos(th), ca.sin(th))
+                for k in (j, j + 1):
+                    nlp.geq(obs.near_side(n) - ca.dot(n, Q[k][:, i]) - r, "obstacles", (obs.name, k))
+
+
+def _motion_limits(nlp, mission, Q, h):
+    """Every robot's speed on every interval and every pairwise distance at the knots."""
+    import casadi as ca
+
+    c, K, N = mission.constraints, len(Q) - 1, Q[0].shape[1]
     if c.max_speed is not None:
         for j in range(K):
             nlp.geq((c.max_speed * h) ** 2 - ca.sum1((Q[j + 1] - Q[j]) ** 2).T, "speed", ("robot speed", j))
@@ -109,13 +127,19 @@ def _build(mission, K, T, schedule, pairs, constrained):
         for k in range(1, K + 1):
             d = Q[k][:, ia.tolist()] - Q[k][:, ib.tolist()]
             nlp.geq(c.grouping**2 - ca.sum1(d**2).T, "grouping", ("max distance", k))
-    if c.separation is not None and len(pairs):
-        PS = nlp.var("psi", len(pairs), 1)
-        for p, (j, a, b) in enumerate(pairs):
-            n = ca.vertcat(ca.cos(PS[p]), ca.sin(PS[p]))
-            for k in (j, j + 1):
-                nlp.geq(ca.dot(n, Q[k][:, a] - Q[k][:, b]) - c.separation, "separation", (f"robots {a}, {b}", k))
-    return nlp, energy, Q
+
+
+def _pair_rows(nlp, sep, Q, pairs):
+    """Each close pair (interval, a, b) apart by sep along a direction of its own, at both knots."""
+    import casadi as ca
+
+    if sep is None or not len(pairs):
+        return
+    PS = nlp.var("psi", len(pairs), 1)
+    for p, (j, a, b) in enumerate(pairs):
+        n = ca.vertcat(ca.cos(PS[p]), ca.sin(PS[p]))
+        for k in (j, j + 1):
+            nlp.geq(ca.dot(n, Q[k][:, a] - Q[k][:, b]) - sep, "separation", (f"robots {a}, {b}", k))
 
 
 def _close_pairs(knots, sep, factor):
@@ -173,21 +197,7 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
         schedule = _cell_schedule(mission, knots)
         nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained)
         comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000})
-        init = {"q": knots[1:].transpose(2, 0, 1).reshape(2, K * N)}
-        if "psi" in nlp.blocks:
-            ang = []
-            for j, a, b in pairs:
-                mid = knots[j, a] - knots[j, b] + knots[j + 1, a] - knots[j + 1, b]
-                ang.append(np.arctan2(mid[1], mid[0]))
-            init["psi"] = np.array(ang)
-        if "theta" in nlp.blocks:
-            obs = mission.workspace.obstacles
-            th = np.zeros((len(obs) * N, K))
-            for o, ob in enumerate(obs):
-                mid = 0.5 * (knots[:-1] + knots[1:])  # (K, N, 2)
-                d = ob.centre - mid
-                th[o * N:(o + 1) * N] = np.arctan2(d[..., 1], d[..., 0]).T
-            init["theta"] = th
+        init = _initial(nlp, mission, knots, pairs)
         sol = comp.solve(comp.initial(init), np.zeros(0))
         t_total += sol.solve_time
         q = nlp.blocks["q"].read(sol.x).reshape(2, K, N).transpose(1, 2, 0)
@@ -207,15 +217,34 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     best = best or result
     best["solve_time"] = t_total
     best["rounds"] = rnd + 1
-    if sep is not None and constrained:
-        K1, n1 = best["q"].shape[0] - 1, best["q"].shape[1]
-        ia, ib = np.triu_indices(n1, 1)
-        best["separation"] = min(float(interval_minimum(best["q"][j, ia] - best["q"][j, ib],
-                                                        best["q"][j + 1, ia] - best["q"][j + 1, ib])[0].min())
-                                 for j in range(K1))
-    else:
-        best["separation"] = None
+    best["separation"] = _closest_over_intervals(best["q"]) if sep is not None and constrained else None
     return best
+
+
+def _initial(nlp, mission, knots, pairs):
+    """Initial values: the knots, each pair's direction at its interval's middle, each robot's
+    line to an obstacle facing the obstacle's centre."""
+    K, N = knots.shape[0] - 1, knots.shape[1]
+    init = {"q": knots[1:].transpose(2, 0, 1).reshape(2, K * N)}
+    if "psi" in nlp.blocks:
+        mid = np.array([knots[j, a] - knots[j, b] + knots[j + 1, a] - knots[j + 1, b] for j, a, b in pairs])
+        init["psi"] = np.arctan2(mid[:, 1], mid[:, 0])
+    if "theta" in nlp.blocks:
+        obs = mission.workspace.obstacles
+        th = np.zeros((len(obs) * N, K))
+        mid = 0.5 * (knots[:-1] + knots[1:])  # (K, N, 2)
+        for o, ob in enumerate(obs):
+            d = ob.centre - mid
+            th[o * N:(o + 1) * N] = np.arctan2(d[..., 1], d[..., 0]).T
+        init["theta"] = th
+    return init
+
+
+def _closest_over_intervals(q):
+    """The exact closest pair over every interval of the knots q (K + 1, N, 2)."""
+    ia, ib = np.triu_indices(q.shape[1], 1)
+    return min(float(interval_minimum(q[j, ia] - q[j, ib], q[j + 1, ia] - q[j + 1, ib])[0].min())
+               for j in range(q.shape[0] - 1))
 
 
 def _straight_lines(mission, K, T):

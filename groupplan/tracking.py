@@ -190,6 +190,30 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
     -------
     TrackResult
     """
+    _check_pair(mission, plan)
+    Tc, step, gains = _settings(mission, plan, control_period, dt, gains)
+    faults = faults if faults is not None else Faults()
+    n_per = int(math.ceil(plan.T / Tc - 1e-9))
+    watch = _watch(mission)
+    bound = mission.constraints.bound
+    run = simulate(mission.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step, integrator=integrator,
+                   hold=hold, faults=faults, bound="invariant" if bound == "hull" else bound, record=record,
+                   progress=progress, monitors=watch, snapshots=snapshots)
+    exact = hold == "velocity" and not faults.any and _knots_on_instants(plan, Tc)
+    err = float(np.abs(run.g - plan.sample(run.t)).max())
+    target_error, target_detail = _target_error(mission, run)
+    ratio = run.energy_total / plan.energy if plan.energy > 0 else math.nan
+    closest = _closest(watch, run)
+    result = TrackResult(simulation=run, plan=plan, energy=run.energy_total, plan_energy=plan.energy,
+                         energy_ratio=ratio, min_clearance=watch[0].worst, robots_outside=watch[0].count,
+                         closest_pair=closest,
+                         min_margin=run.min_margin, tracking_error=err, target_error=target_error, exact=exact)
+    result.promises = promises(mission, result, watch, target_detail)
+    return result
+
+
+def _check_pair(mission, plan):
+    """A successful plan of this mission's robots, from where they are."""
     if not isinstance(mission, Mission):
         raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
     if not isinstance(plan, Plan):
@@ -199,13 +223,16 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
     if plan.abstraction != mission.abstraction or plan.n_robots != mission.n_robots:
         raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction.name!r}; the mission has "
                          f"{mission.n_robots}, {mission.abstraction.name!r}")
-    ab = mission.abstraction
-    mu0, Sigma0, _ = ab.moments(mission.q0)
+    mu0, Sigma0, _ = mission.abstraction.moments(mission.q0)
     scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
     if not (np.allclose(plan.mu[0], mu0, atol=1e-9 * scale) and np.allclose(plan.Sigma0, Sigma0, atol=1e-9 * scale)):
         raise InputError(f"plan starts at mu = {np.round(plan.mu[0], 6).tolist()}, but the mission's robots are at "
                          f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for "
                          f"another configuration")
+
+
+def _settings(mission, plan, control_period, dt, gains):
+    """Control period, integration step and gains: the arguments, else the mission's, else defaults."""
     cfg = mission.tracking
     if control_period is not None:
         Tc = as_positive(control_period, "control_period")
@@ -215,38 +242,32 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
         Tc = control_period_for(plan)
     step = dt if dt is not None else (cfg.dt if cfg.dt is not None and control_period is None else Tc / 4)
     if gains is None:
-        gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=ab)
-    faults = faults if faults is not None else Faults()
-    n_per = int(math.ceil(plan.T / Tc - 1e-9))
+        gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=mission.abstraction)
+    return Tc, step, gains
+
+
+def _watch(mission):
+    """The monitors of the run: clearance always; the closest pair with a separation (a promise)
+    or for a small group (a figure); the largest distance with a grouping."""
     tol = mission.workspace.tolerance
     watch = [Clearance(mission.workspace, mission.robot_radius, mission.n_robots)]
     sep = mission.constraints.separation
     if sep is not None or mission.n_robots <= CLOSEST_PAIR_EVERY_STEP:
-        # the closest pair is measured at every step (a promise with a separation, a figure without)
         watch.append(Separation(sep if sep is not None else 0.0, tol))
     if mission.constraints.grouping is not None:
         watch.append(Grouping(mission.constraints.grouping))
-    bound = mission.constraints.bound
-    run = simulate(mission.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step, integrator=integrator,
-                   hold=hold, faults=faults, bound="invariant" if bound == "hull" else bound, record=record,
-                   progress=progress, monitors=watch, snapshots=snapshots)
-    exact = hold == "velocity" and not faults.any and _knots_on_instants(plan, Tc)
-    err = float(np.abs(run.g - plan.sample(run.t)).max())
-    target_error, target_detail = _target_error(mission, run)
-    ratio = run.energy_total / plan.energy if plan.energy > 0 else math.nan
-    if len(watch) > 1:
-        closest = watch[1].worst + watch[1].separation
-    else:  # a large swarm without a separation: the closest pair at the instants every robot was kept
-        from scipy.spatial import cKDTree
+    return watch
 
-        closest = min((float(cKDTree(q).query(q, k=2)[0][:, 1].min()) for q in run.snapshots.astype(float)
-                       if np.isfinite(q).all()), default=math.nan)
-    result = TrackResult(simulation=run, plan=plan, energy=run.energy_total, plan_energy=plan.energy,
-                         energy_ratio=ratio, min_clearance=watch[0].worst, robots_outside=watch[0].count,
-                         closest_pair=closest,
-                         min_margin=run.min_margin, tracking_error=err, target_error=target_error, exact=exact)
-    result.promises = promises(mission, result, watch, target_detail)
-    return result
+
+def _closest(watch, run):
+    """The closest pair of the run: measured at every step, else (a large swarm without a
+    separation) at the instants every robot was kept."""
+    if len(watch) > 1:
+        return watch[1].worst + watch[1].separation
+    from scipy.spatial import cKDTree
+
+    return min((float(cKDTree(q).query(q, k=2)[0][:, 1].min()) for q in run.snapshots.astype(float)
+                if np.isfinite(q).all()), default=math.nan)
 
 
 def _target_error(mission, run):

@@ -194,15 +194,7 @@ def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float =
     check_choice(method, LAW_METHODS, "method")
     stepper = integrator_of(integrator)
     holder = hold_of(hold, ab, stepper, method)
-    Tc = as_positive(control_period, "control_period")
-    h = Tc if dt is None else as_positive(dt, "dt")
-    n_sub = int(round(Tc / h))
-    if n_sub < 1 or abs(n_sub * h - Tc) > 1e-9 * Tc:
-        raise InputError(f"control_period / dt must be a whole number; got {Tc} / {h} = {Tc / h:.6g}")
-    t_final = as_positive(t_final, "t_final")
-    n_per = int(round(t_final / Tc))
-    if abs(n_per * Tc - t_final) > 1e-9 * max(1.0, t_final):
-        raise InputError(f"t_final must be a whole number of control periods; got {t_final} / {Tc} = {t_final / Tc:.6g}")
+    Tc, n_sub, n_per = _steps(control_period, dt, t_final)
     faults = Faults() if faults is None else faults
     if not isinstance(faults, Faults):
         raise InputError(f"faults must be a groupplan.Faults; got {type(faults).__name__}")
@@ -218,6 +210,20 @@ def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float =
         if progress is not None:
             progress((k + 1) / n_per)
     return loop.result(bound, stepper.name)
+
+
+def _steps(control_period, dt, t_final):
+    """Control period, integration steps per period and periods of the run, each a whole number."""
+    Tc = as_positive(control_period, "control_period")
+    h = Tc if dt is None else as_positive(dt, "dt")
+    n_sub = int(round(Tc / h))
+    if n_sub < 1 or abs(n_sub * h - Tc) > 1e-9 * Tc:
+        raise InputError(f"control_period / dt must be a whole number; got {Tc} / {h} = {Tc / h:.6g}")
+    t_final = as_positive(t_final, "t_final")
+    n_per = int(round(t_final / Tc))
+    if abs(n_per * Tc - t_final) > 1e-9 * max(1.0, t_final):
+        raise InputError(f"t_final must be a whole number of control periods; got {t_final} / {Tc} = {t_final / Tc:.6g}")
+    return Tc, n_sub, n_per
 
 
 class ClosedLoop:
