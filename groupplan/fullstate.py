@@ -24,6 +24,7 @@ import numpy as np
 from .errors import InputError
 from .pairs import interval_minimum
 from .planner.nlp import NLP
+from .planner.ocp import length_unit
 
 __all__ = ["full_state_optimum", "FULL_STATE_MAX_ROBOTS"]
 
@@ -50,7 +51,8 @@ def _build(mission, K, T, schedule, pairs, constrained):
     q0 = mission.q0
     N = q0.shape[0]
     nlp = NLP()
-    X = nlp.var("q", 2, N * K)  # columns: robot i at knot k is column (k - 1) N + i
+    L = length_unit(mission.workspace.extent)  # the planner's unit of length (IPOPT's tolerances are absolute)
+    X = nlp.var("q", 2, N * K, unit=L)  # columns: robot i at knot k is column (k - 1) N + i
     Q = [ca.DM(q0.T)] + [X[:, (k - 1) * N:k * N] for k in range(1, K + 1)]
     h = T / K
     energy = sum(ca.sumsqr(Q[k + 1] - Q[k]) for k in range(K)) / h
@@ -62,16 +64,17 @@ def _build(mission, K, T, schedule, pairs, constrained):
         dv = P - ca.repmat(m, 1, N)
         S = dv @ dv.T / N
         if state.mu is not None:
-            nlp.eq(m - ca.DM(state.mu), label, (label, k))
+            nlp.eq(m - ca.DM(state.mu), label, (label, k), unit=L)
         if state.spread is not None:
             if np.ndim(state.spread) == 0:
-                nlp.eq(S[0, 0] + S[1, 1] - state.spread, label, (label, k))
+                nlp.eq(S[0, 0] + S[1, 1] - state.spread, label, (label, k), unit=L**2)
             else:
                 St = state.spread
-                nlp.eq(ca.vertcat(S[0, 0], S[0, 1], S[1, 1]) - ca.DM([St[0, 0], St[0, 1], St[1, 1]]), label, (label, k))
+                nlp.eq(ca.vertcat(S[0, 0], S[0, 1], S[1, 1]) - ca.DM([St[0, 0], St[0, 1], St[1, 1]]), label, (label, k),
+                       unit=L**2)
         if state.region is not None:
             reg = state.region
-            nlp.geq(ca.vec(ca.repmat(ca.DM(reg.b), 1, N) - ca.DM(reg.A) @ P) - r, label, (label, k))
+            nlp.geq(ca.vec(ca.repmat(ca.DM(reg.b), 1, N) - ca.DM(reg.A) @ P) - r, label, (label, k), unit=L)
 
     moments_equal(K, mission.target, "target")
     if not constrained:
@@ -80,7 +83,7 @@ def _build(mission, K, T, schedule, pairs, constrained):
         moments_equal(int(round(wp.t / T * K)), wp, wp.name)
     _containment(nlp, mission, Q, schedule)
     _motion_limits(nlp, mission, Q, h)
-    _pair_rows(nlp, mission.constraints.separation, Q, pairs)
+    _pair_rows(nlp, mission.constraints.separation, Q, pairs, L)
     return nlp, energy, Q
 
 
@@ -90,6 +93,7 @@ def _containment(nlp, mission, Q, schedule):
     import casadi as ca
 
     r, K, N = mission.robot_radius, len(Q) - 1, Q[0].shape[1]
+    L = length_unit(mission.workspace.extent)
     cells = mission.workspace.free_cells
     for j in range(K):
         for k in (j, j + 1):
@@ -100,7 +104,7 @@ def _containment(nlp, mission, Q, schedule):
                 cell = cells[int(c)]
                 P = Q[k][:, who]
                 nlp.geq(ca.vec(ca.repmat(ca.DM(cell.b), 1, len(who)) - ca.DM(cell.A) @ P) - r, "corridor",
-                        (f"{cell.name}", k))
+                        (f"{cell.name}", k), unit=L)
     obstacles = mission.workspace.obstacles
     if not obstacles:
         return
@@ -111,7 +115,7 @@ def _containment(nlp, mission, Q, schedule):
                 th = TH[o * N + i, j]
                 n = ca.vertcat(ca.cos(th), ca.sin(th))
                 for k in (j, j + 1):
-                    nlp.geq(obs.near_side(n) - ca.dot(n, Q[k][:, i]) - r, "obstacles", (obs.name, k))
+                    nlp.geq(obs.near_side(n) - ca.dot(n, Q[k][:, i]) - r, "obstacles", (obs.name, k), unit=L)
 
 
 def _motion_limits(nlp, mission, Q, h):
@@ -119,17 +123,18 @@ def _motion_limits(nlp, mission, Q, h):
     import casadi as ca
 
     c, K, N = mission.constraints, len(Q) - 1, Q[0].shape[1]
+    L = length_unit(mission.workspace.extent)
     if c.max_speed is not None:
         for j in range(K):
-            nlp.geq((c.max_speed * h) ** 2 - ca.sum1((Q[j + 1] - Q[j]) ** 2).T, "speed", ("robot speed", j))
+            nlp.geq((c.max_speed * h) ** 2 - ca.sum1((Q[j + 1] - Q[j]) ** 2).T, "speed", ("robot speed", j), unit=L**2)
     if c.grouping is not None:
         ia, ib = np.triu_indices(N, 1)
         for k in range(1, K + 1):
             d = Q[k][:, ia.tolist()] - Q[k][:, ib.tolist()]
-            nlp.geq(c.grouping**2 - ca.sum1(d**2).T, "grouping", ("max distance", k))
+            nlp.geq(c.grouping**2 - ca.sum1(d**2).T, "grouping", ("max distance", k), unit=L**2)
 
 
-def _pair_rows(nlp, sep, Q, pairs):
+def _pair_rows(nlp, sep, Q, pairs, L):
     """Each close pair (interval, a, b) apart by sep along a direction of its own, at both knots."""
     import casadi as ca
 
@@ -139,7 +144,8 @@ def _pair_rows(nlp, sep, Q, pairs):
     for p, (j, a, b) in enumerate(pairs):
         n = ca.vertcat(ca.cos(PS[p]), ca.sin(PS[p]))
         for k in (j, j + 1):
-            nlp.geq(ca.dot(n, Q[k][:, a] - Q[k][:, b]) - sep, "separation", (f"robots {a}, {b}", k))
+            nlp.geq(ca.dot(n, Q[k][:, a] - Q[k][:, b]) - sep, "separation", (f"robots {a}, {b}", k),
+                    unit=L)
 
 
 def _close_pairs(knots, sep, factor):
@@ -196,7 +202,8 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     for rnd in range(max(1, rounds)):
         schedule = _cell_schedule(mission, knots)
         nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained)
-        comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000})
+        comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000},
+                           objective_unit=length_unit(mission.workspace.extent) ** 2)
         init = _initial(nlp, mission, knots, pairs)
         sol = comp.solve(comp.initial(init), np.zeros(0))
         t_total += sol.solve_time

@@ -643,3 +643,86 @@ def test_an_option_value_ipopt_refuses_is_bad_input_naming_it():
     with pytest.raises(gp.InputError, match=r"solver\.ipopt: IPOPT refused .*linear_solver = 'ma27'") as err:
         gp.plan(bad)
     assert "iterations" not in str(err.value) and err.value.key == "solver.ipopt"
+
+
+# ----------------------------------------------------------------------------- units
+def _in_units(doc, c):
+    """A problem document with every length multiplied by c (a mission written in other units):
+    positions, spacings, means, bounds, cells, obstacles, radius, separation, speed; spreads by
+    c^2. Time is unchanged, so every plan's energy is c^2 times the original's."""
+    import copy
+
+    out = copy.deepcopy(doc)
+    sc = lambda x: (np.asarray(x, dtype=float) * c).tolist()  # noqa: E731
+    grid = out["robots"].get("grid")
+    if grid is not None:
+        grid.update(origin=sc(grid["origin"]), spacing=grid["spacing"] * c)
+        if "jitter" in grid:
+            grid["jitter"] *= c
+    else:
+        out["robots"]["positions"] = sc(out["robots"]["positions"])
+    for state in [out["target"]] + out.get("waypoints", []):
+        state["mu"] = sc(state["mu"])
+        for key in ("Sigma", "sigma"):
+            if key in state:
+                state[key] = (np.asarray(state[key], dtype=float) * c * c).tolist()
+    ws = out["workspace"]
+    for key in ("bounds", "corridor", "polygons"):
+        if key in ws:
+            ws[key] = sc(ws[key])
+    ws["discs"] = [{"center": sc(d["center"]), "radius": d["radius"] * c} for d in ws.get("discs", [])]
+    out["robot_radius"] = out.get("robot_radius", 0.0) * c
+    for key in ("separation", "max_speed", "grouping"):
+        if key in out.get("constraints", {}):
+            out["constraints"][key] *= c
+    return out
+
+
+@pytest.mark.parametrize("name, c", [("s_bend", 1e-3), ("s_bend", 1e3), ("paper_tunnel", 1e-3),
+                                     pytest.param("obstacle_field", 1e-2, marks=pytest.mark.slow)])
+def test_a_mission_in_other_units_is_the_same_plan(name, c):
+    """The same mission in kilometres (c = 1e-3), centimetres or millimetres (1e3) is the same
+    problem: its plan is the metre plan scaled (energy x c^2 to 1e-7, every robot's knots x c to
+    the solver's tolerance), and its tracked run keeps every promise. The planner solves in a unit of length of its own (a power of ten near the
+    workspace's extent / 20); IPOPT's tolerances are absolute, and before it the same s_bend in
+    kilometres stopped at the iteration limit and obstacle_field in centimetres was refused as
+    infeasible."""
+    import tomllib
+
+    doc = tomllib.loads((PROBLEMS / f"{name}.toml").read_text())
+    metres, scaled = gp.problem_from_dict(doc), gp.problem_from_dict(_in_units(doc, c))
+    a, b = gp.plan(metres), gp.plan(scaled)
+    assert b.success
+    assert b.energy == pytest.approx(a.energy * c * c, rel=1e-7)
+    # the energy is flat at an optimum, so the knots agree only to about the square root of the
+    # solver's tolerance (1e-8) times the motion's size: 1e-4 of the extent (measured: 9.5e-4 m of
+    # s_bend's 36 m in kilometres, with the energies equal to 1e-10; 1e-14 m for the others)
+    gap = np.abs(b.knot_positions() / c - a.knot_positions()).max()
+    assert gap < 1e-4 * metres.workspace.extent, gap
+    run = gp.track(scaled, b)
+    assert run.passed, [p.line() for p in run.promises if not p.kept]
+    assert run.min_clearance >= 0 and run.closest_pair >= scaled.constraints.separation * (1 - 1e-9)
+
+
+def test_the_program_builder_reads_back_in_the_missions_units():
+    """A variable with a unit and rows with units: IPOPT sees x / unit and rows / unit, and
+    everything read back is in the given units. min (x - a)^2 s.t. x <= b, x in mm-sized numbers
+    with unit 1e-3: the solution is b (the bound binds), the row's slack 0 at b, the objective
+    (b - a)^2: to 1e-7 of the unit (IPOPT stops within about that of an active bound, in the
+    scaled numbers it sees)."""
+    from groupplan.planner.nlp import NLP
+
+    a, b = 3e-3, 2e-3
+    nlp = NLP()
+    x = nlp.var("x", 1, unit=1e-3)
+    nlp.geq(b - x, "cap", ("cap", 0), unit=1e-3)
+    nlp.eq(0 * x, "nothing", ("nothing", 0), unit=1e-6)
+    comp = nlp.compile((x - a) ** 2, {"print_level": 0, "sb": "yes", "tol": 1e-10}, objective_unit=1e-6)
+    sol = comp.solve(comp.initial({"x": 0.0}), [])
+    assert sol.status == "optimal"
+    assert nlp.blocks["x"].read(sol.x)[0, 0] == pytest.approx(b, abs=1e-10)
+    assert abs(sol.x[0] - 2.0) < 1e-7  # what IPOPT saw: millimetres
+    assert sol.f == pytest.approx((b - a) ** 2, rel=1e-6)
+    slack, _ = comp.families(sol.g)["cap"]
+    assert abs(slack[0]) < 1e-10 and abs(slack[0] - (b - nlp.blocks["x"].read(sol.x)[0, 0])) < 1e-15
+    assert nlp.blocks["x"].flat(np.array([[5e-3]]))[0] == pytest.approx(5.0)

@@ -96,6 +96,8 @@ class Covariance(Abstraction):
     name = "covariance"
     spread_key = "Sigma"
     preserves_shape = False
+    #: Powers of length of :meth:`floor_rows` (lambda_min(Sigma) - floor, and a product of two).
+    floor_row_powers = (2, 4)
 
     @property
     def size(self):

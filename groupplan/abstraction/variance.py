@@ -23,6 +23,8 @@ class Variance(Abstraction):
     name = "variance"
     spread_key = "sigma"
     preserves_shape = True
+    #: Powers of length of :meth:`floor_rows` (phi - floor: a pure number).
+    floor_row_powers = (0,)
 
     @property
     def size(self):

@@ -79,6 +79,8 @@ class HullEnclosure:
     """
 
     name = "hull"
+    #: Power of length of :meth:`speed`'s rows (squared steps).
+    speed_power = 2
 
     def __init__(self, slots, width=VERTEX_SLOTS):
         self.slots = int(slots)
@@ -192,6 +194,9 @@ class HullEnclosure:
 
 class EllipseEnclosure:
     """The ellipse (circle) of scale rho about the group's (mu, Sigma)."""
+
+    #: Power of length of :meth:`speed`'s rows (a step).
+    speed_power = 1
 
     def __init__(self, name, abstraction):
         self.name = name

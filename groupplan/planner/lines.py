@@ -63,16 +63,16 @@ class ObstacleLines:
         self.V = nlp.param("line_vertices", 2, P * L * K)
         self.R = nlp.param("line_radius", L, K)
         nx, ny = nlp.var("normal_x", L, K), nlp.var("normal_y", L, K)
-        beta = nlp.var("beta", L, K)
+        beta = nlp.var("beta", L, K, unit=ocp.unit)
         for l in range(L):
             for j in range(K):
                 n, b = ca.vertcat(nx[l, j], ny[l, j]), beta[l, j]
                 nlp.geq(1 - ca.sumsqr(n), "separating-line normals", (("line", l, j), j))
                 for k in (j, j + 1):
                     where = (("group side", l, j), k)
-                    nlp.geq(ocp.enclosure.beyond(ocp, k, n, b, ocp._margin(k)), "obstacles", where)
+                    nlp.geq(ocp.enclosure.beyond(ocp, k, n, b, ocp._margin(k)), "obstacles", where, unit=ocp.unit)
                 V = self.V[:, (l * K + j) * P:(l * K + j + 1) * P]
-                nlp.geq((n.T @ V).T - self.R[l, j] - b, "obstacles", (("obstacle side", l, j), j))
+                nlp.geq((n.T @ V).T - self.R[l, j] - b, "obstacles", (("obstacle side", l, j), j), unit=ocp.unit)
 
     def values(self):
         """The ``line_vertices`` / ``line_radius`` parameters of the current assignment."""

@@ -8,6 +8,12 @@ inequalities and equalities alike, so that margins and failure messages can name
 
 The program is built once (:meth:`NLP.compile`) and solved many times with new parameter values,
 initial points and multipliers (:meth:`Compiled.solve`).
+
+Units: a block of variables or a family of rows may be declared with a ``unit`` (a length, a
+squared length, ...). IPOPT then sees the variable divided by its unit and the row divided by
+its unit, so that the program it solves is the same, of order one, whatever units the mission is
+written in (IPOPT's tolerances are absolute on the scaled program); everything read back (values,
+rows, the objective) is in the mission's units.
 """
 
 import time
@@ -43,20 +49,25 @@ class Block:
     start: int
     stop: int
     shape: tuple
+    unit: float = 1.0
 
     def flat(self, value):
-        """``value`` laid out as this block's part of the flat vector (column-major, as ``vec``)."""
+        """``value`` (in the mission's units) laid out as this block's part of the flat vector
+        (column-major, as ``vec``; divided by the block's unit)."""
         value = np.asarray(value, dtype=float)
         n = self.stop - self.start
         if value.size == n:
-            return value.reshape(self.shape, order="F" if value.shape == self.shape else "C").ravel(order="F")
-        if value.size == 1:
-            return np.full(n, float(value.ravel()[0]))
-        raise ValueError(f"a value of shape {value.shape} for a block of shape {self.shape}")
+            out = value.reshape(self.shape, order="F" if value.shape == self.shape else "C").ravel(order="F")
+        elif value.size == 1:
+            out = np.full(n, float(value.ravel()[0]))
+        else:
+            raise ValueError(f"a value of shape {value.shape} for a block of shape {self.shape}")
+        return out if self.unit == 1.0 else out / self.unit
 
     def read(self, flat):
-        """This block's values, shaped, from a flat vector."""
-        return np.asarray(flat[self.start:self.stop]).reshape(self.shape, order="F")
+        """This block's values, shaped and in the mission's units, from a flat vector."""
+        out = np.asarray(flat[self.start:self.stop]).reshape(self.shape, order="F")
+        return out if self.unit == 1.0 else out * self.unit
 
 
 @dataclass
@@ -66,6 +77,7 @@ class Tag:
     start: int
     stop: int
     equality: bool
+    unit: float = 1.0
 
 
 class NLP:
@@ -82,17 +94,19 @@ class NLP:
         self.blocks = {}
         self.params = {}
 
-    def var(self, name, n, m=1, lb=-np.inf, ub=np.inf):
-        """A (n, m) block of decision variables with bounds."""
+    def var(self, name, n, m=1, lb=-np.inf, ub=np.inf, unit=1.0):
+        """A (n, m) block of decision variables with bounds (in the mission's units); IPOPT sees
+        them divided by ``unit``. Returns the variables in the mission's units."""
+        unit = float(unit)
         sym = self.ca.SX.sym(name, n, m)
-        block = Block(sym, self.nx, self.nx + n * m, (n, m))
+        block = Block(sym, self.nx, self.nx + n * m, (n, m), unit)
         self._x.append(self.ca.vec(sym))
-        self.lbx.append(np.full(n * m, lb, dtype=float))
-        self.ubx.append(np.full(n * m, ub, dtype=float))
+        self.lbx.append(np.full(n * m, lb / unit, dtype=float))
+        self.ubx.append(np.full(n * m, ub / unit, dtype=float))
         self.x0.append(np.zeros(n * m))
         self.nx += n * m
         self.blocks[name] = block
-        return sym
+        return sym if unit == 1.0 else unit * sym
 
     def param(self, name, n, m=1):
         """A (n, m) block of parameters: values given at each solve, no rebuild."""
@@ -112,37 +126,48 @@ class NLP:
         self.np += sym.numel()
         return sym
 
-    def _rows(self, expr, family, where, equality):
+    def _rows(self, expr, family, where, equality, unit):
         e = self.ca.vec(self.ca.SX(expr))
         n = e.numel()
         if n == 0:
             return
-        self._g.append(e)
-        self.tags.append(Tag(family, where, self.ng, self.ng + n, equality))
+        unit = float(unit)
+        self._g.append(e if unit == 1.0 else e / unit)
+        self.tags.append(Tag(family, where, self.ng, self.ng + n, equality, unit))
         self.ng += n
 
-    def geq(self, expr, family, where):
-        """Rows ``expr >= 0``, tagged."""
-        self._rows(expr, family, where, False)
+    def geq(self, expr, family, where, unit=1.0):
+        """Rows ``expr >= 0``, tagged; ``unit``: the rows' unit (IPOPT sees ``expr / unit``)."""
+        self._rows(expr, family, where, False, unit)
 
-    def eq(self, expr, family, where):
+    def eq(self, expr, family, where, unit=1.0):
         """Rows ``expr == 0``, tagged (write ``a - b`` for ``a == b``; b may be a parameter)."""
-        self._rows(expr, family, where, True)
+        self._rows(expr, family, where, True, unit)
 
-    def compile(self, objective, ipopt_options, *, progress=False):
+    def row_units(self):
+        """Each row's unit (ng,)."""
+        u = np.ones(self.ng)
+        for tag in self.tags:
+            u[tag.start:tag.stop] = tag.unit
+        return u
+
+    def compile(self, objective, ipopt_options, *, progress=False, objective_unit=1.0):
         """Build the IPOPT solver once; returns a :class:`Compiled`. With ``progress`` an
-        iteration callback is attached, whose reporting function can be set per solve."""
+        iteration callback is attached, whose reporting function can be set per solve. IPOPT
+        sees ``objective / objective_unit``."""
         ca = self.ca
         t0 = time.perf_counter()
         X = ca.vertcat(*self._x)
         P = ca.vertcat(*self._p) if self._p else ca.SX(0, 1)
         G = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
+        objective_unit = float(objective_unit)
         options = {"print_time": False, "ipopt": ipopt_options}
         callback = None
         if progress:
-            callback = _Progress(self.nx, self.ng, self.np)
+            callback = _Progress(self.nx, self.ng, self.np, objective_unit)
             options["iteration_callback"] = callback
-        solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": objective, "g": G}, options)
+        f = objective if objective_unit == 1.0 else objective / objective_unit
+        solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": f, "g": G}, options)
         lbg = np.zeros(self.ng)
         ubg = np.full(self.ng, np.inf)
         for tag in self.tags:
@@ -151,7 +176,8 @@ class NLP:
         return Compiled(nlp=self, solver=solver, X=X, P=P, G=G, objective=objective, lbg=lbg, ubg=ubg,
                         lbx=np.concatenate(self.lbx) if self.lbx else np.zeros(0),
                         ubx=np.concatenate(self.ubx) if self.ubx else np.zeros(0),
-                        build_time=time.perf_counter() - t0, callback=callback)
+                        build_time=time.perf_counter() - t0, callback=callback, objective_unit=objective_unit,
+                        row_units=self.row_units())
 
 
 def _progress_class():
@@ -161,9 +187,9 @@ def _progress_class():
         """IPOPT's iteration callback: counts iterations and hands (iteration, objective) to a
         reporting function (set per solve; None: silent)."""
 
-        def __init__(self, nx, ng, np_):
+        def __init__(self, nx, ng, np_, unit):
             ca.Callback.__init__(self)
-            self.nx, self.ng, self.np_ = nx, ng, np_
+            self.nx, self.ng, self.np_, self.unit = nx, ng, np_, unit
             self.report, self.count = None, 0
             self.construct("groupplan_progress", {})
 
@@ -194,14 +220,14 @@ def _progress_class():
         def eval(self, arg):
             self.count += 1
             if self.report is not None:
-                self.report(self.count, float(arg[ca.nlpsol_out().index("f")]))
+                self.report(self.count, float(arg[ca.nlpsol_out().index("f")]) * self.unit)
             return [0]
 
     return Progress
 
 
-def _Progress(nx, ng, np_):
-    return _progress_class()(nx, ng, np_)
+def _Progress(nx, ng, np_, unit=1.0):
+    return _progress_class()(nx, ng, np_, unit)
 
 
 @dataclass
@@ -233,6 +259,8 @@ class Compiled:
     ubx: np.ndarray
     build_time: float
     callback: object = None
+    objective_unit: float = 1.0
+    row_units: np.ndarray = None
 
     def pack_params(self, values):
         """Flat parameter vector from ``{name: value}`` (every block required)."""
@@ -267,9 +295,12 @@ class Compiled:
         solve_time = time.perf_counter() - t0
         stats = self.solver.stats()
         ipopt_status = stats.get("return_status", "unknown")
-        return Solution(x=np.asarray(res["x"]).ravel(), g=np.asarray(res["g"]).ravel(),
+        g = np.asarray(res["g"]).ravel()
+        # x and the multipliers as IPOPT sees them (read x through the blocks); rows and the
+        # objective in the mission's units
+        return Solution(x=np.asarray(res["x"]).ravel(), g=g if self.row_units is None else g * self.row_units,
                         lam_g=np.asarray(res["lam_g"]).ravel(), lam_x=np.asarray(res["lam_x"]).ravel(),
-                        f=float(res["f"]), ipopt_status=ipopt_status, status=status_of(ipopt_status),
+                        f=float(res["f"]) * self.objective_unit, ipopt_status=ipopt_status, status=status_of(ipopt_status),
                         iterations=int(stats.get("iter_count", -1)), solve_time=solve_time)
 
     def families(self, g):

@@ -31,6 +31,7 @@ program: a new start, target or T, and the separation rounds, re-solve it withou
 """
 
 import functools
+import math
 import time
 import warnings
 from dataclasses import dataclass
@@ -146,6 +147,7 @@ class GroupOCP:
             self.knot_of[wp.name] = int(round(knot))
         self.obstacles = mission.workspace.obstacles
         self.lines = ObstacleLines(self.obstacles, self.K)
+        self.unit = length_unit(mission.workspace.extent)
         self.enclosure = None
         self._compiled = None
         self._key = None
@@ -317,7 +319,7 @@ class GroupOCP:
         self.mu0 = nlp.param("mu0", 2)
         self.F0 = nlp.param("F0", 2, 2)
         self.enclosure.declare(nlp)
-        self.MU = ca.horzcat(self.mu0, nlp.var("mu", 2, K))
+        self.MU = ca.horzcat(self.mu0, nlp.var("mu", 2, K, unit=self.unit))
         P = nlp.var("phi", ab.n_phi, K)
         self.Phis = [ca.DM.eye(2)] + [ab.phi_matrix(P[:, k]) for k in range(K)]
         if mission.T is None:
@@ -338,12 +340,13 @@ class GroupOCP:
         # maps near 1), and the scalings cost more than the factorisation (measured: the same
         # iterates to the last digit, 35-45 % less IPOPT time on s_bend and obstacle_field)
         options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,
-                   "constr_viol_tol": 0.1 * self.safety, "print_level": 5 if loud else 0, "sb": "yes",
+                   "constr_viol_tol": 0.1 * self.safety / self.unit, "print_level": 5 if loud else 0, "sb": "yes",
                    "warm_start_init_point": "yes", "mu_init": 1e-5, "mumps_scaling": 0,
                    "mumps_permuting_scaling": 0, **mission.solver.ipopt}
-        self._viol_tol = float(options["constr_viol_tol"])
+        self._viol_tol = float(options["constr_viol_tol"]) * self.unit  # in the mission's units
         self._band = 100 * self._viol_tol  # a held vertex this close to its row binds
-        self._compiled = nlp.compile(objective, options, progress=True)
+        self._compiled = nlp.compile(objective, options, progress=True,
+                                     objective_unit=1.0 if mission.cost == "time" else self.unit**2)
         self.builds += 1
 
     def _margin(self, k):
@@ -357,7 +360,7 @@ class GroupOCP:
         for k, c in pairs:  # a knot between two intervals in one cell is constrained once
             where = (cells[c].name, k)
             self.nlp.geq(self.enclosure.inside(self, k, cells[c].A, cells[c].b, self._margin(k), ("corridor", where)),
-                         "corridor", where)
+                         "corridor", where, unit=self.unit)
 
     def _obstacles(self, mission):
         """Separating lines for each interval's nearest obstacles (:class:`ObstacleLines`)."""
@@ -378,8 +381,9 @@ class GroupOCP:
     def _degeneracy(self, mission):
         self.floor = self.nlp.param("floor", 1)
         for k in range(1, self.K + 1):
-            for row in mission.abstraction.floor_rows(self.Phis[k], self.F0, self.floor):
-                self.nlp.geq(row, "degeneracy", ("lambda_min(Sigma)", k))
+            rows = mission.abstraction.floor_rows(self.Phis[k], self.F0, self.floor)
+            for row, power in zip(rows, mission.abstraction.floor_row_powers):
+                self.nlp.geq(row, "degeneracy", ("lambda_min(Sigma)", k), unit=self.unit**power)
 
     def _grouping(self, mission):
         """Every pairwise distance <= D at the knots (convex: holds in between)."""
@@ -393,12 +397,12 @@ class GroupOCP:
             if isinstance(self.enclosure, HullEnclosure):
                 ia, ib = np.triu_indices(self.enclosure.slots, 1)
                 diff = self.Phis[k] @ (self.enclosure.V[:, ia.tolist()] - self.enclosure.V[:, ib.tolist()])
-                self.nlp.geq(D2 - ca.sum1(diff**2).T, "grouping", ("max distance", k))
+                self.nlp.geq(D2 - ca.sum1(diff**2).T, "grouping", ("max distance", k), unit=self.unit**2)
             else:  # the ellipse's diameter: 2 sqrt(rho lambda_max(Sigma))
                 W = self.Phis[k] @ self.F0
                 S = W @ W.T
                 lam = 0.5 * (S[0, 0] + S[1, 1]) + ca.sqrt(0.25 * (S[0, 0] - S[1, 1]) ** 2 + S[0, 1] ** 2 + 1e-16)
-                self.nlp.geq(D2 - 4 * self.enclosure.rho * lam, "grouping", ("max distance", k))
+                self.nlp.geq(D2 - 4 * self.enclosure.rho * lam, "grouping", ("max distance", k), unit=self.unit**2)
 
     def _separation(self, mission):
         """Every pair at least s apart: the variance abstraction's scale decides it exactly at the
@@ -412,7 +416,7 @@ class GroupOCP:
             self.l_min = self.nlp.param("l_min", 1)
             for k in range(1, self.K + 1):
                 self.nlp.geq(self.l_min * self.Phis[k][0, 0] - self.sep - self.safety, "separation",
-                             ("closest pair", k))
+                             ("closest pair", k), unit=self.unit)
             return
         import casadi as ca
 
@@ -430,7 +434,8 @@ class GroupOCP:
             self.nlp.eq(gram[:, k - 1] - ca.vertcat(P[0, 0] ** 2 + P[1, 0] ** 2, P[0, 0] * P[0, 1] + P[1, 0] * P[1, 1],
                                                     P[0, 1] ** 2 + P[1, 1] ** 2), "separation", ("Gram matrix", k))
             quad = self.quads[:, (k - 1) * S:k * S]
-            self.nlp.geq((gram[:, k - 1].T @ quad).T - self.targets[k - 1], "separation", ("closest pairs", k))
+            self.nlp.geq((gram[:, k - 1].T @ quad).T - self.targets[k - 1], "separation", ("closest pairs", k),
+                         unit=self.unit**2)
 
     def _speed(self, mission):
         vmax = mission.constraints.max_speed
@@ -438,7 +443,8 @@ class GroupOCP:
             return
         for j in range(self.K):
             where = ("robot speed", j)
-            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6)), "speed", where)
+            self.nlp.geq(self.enclosure.speed(self, j, vmax * (1 - 1e-6)), "speed", where,
+                         unit=self.unit**self.enclosure.speed_power)
 
     def _states(self, mission):
         """Target and waypoints: equalities on mu and the spread, a region the set must lie in."""
@@ -448,17 +454,17 @@ class GroupOCP:
             label = state.name
             if state.mu is not None:
                 p = self.nlp.param(f"{label}.mu", 2)
-                self.nlp.eq(self.MU[:, k] - p, label, (f"{label} mean", k))
+                self.nlp.eq(self.MU[:, k] - p, label, (f"{label} mean", k), unit=self.unit)
                 self.state_params[f"{label}.mu"] = lambda m, s=state.name: _state_of(m, s).mu
             if state.spread is not None:
                 expr, value = ab.spread_rows(self.Phis[k], self.F0, state.spread)
                 p = self.nlp.param(f"{label}.spread", len(value))
-                self.nlp.eq(expr - p, label, (f"{label} spread", k))
+                self.nlp.eq(expr - p, label, (f"{label} spread", k), unit=self.unit**2)
                 self.state_params[f"{label}.spread"] = lambda m, s=state.name: _spread_values(_state_of(m, s).spread)
             if state.region is not None:
                 reg, where = state.region, (state.region.name, k)
                 self.nlp.geq(self.enclosure.inside(self, k, reg.A, reg.b, self._margin(k), (f"{label} region", where)),
-                             f"{label} region", where)
+                             f"{label} region", where, unit=self.unit)
 
     def _cost(self, mission):
         """Exact robot energy per robot (the optimiser is the same for any N), or the time."""
@@ -825,6 +831,13 @@ class _Check:
     certified: float = None
     sep_ok: bool = True
     ok: bool = True
+
+
+def length_unit(extent):
+    """The program's unit of length: the power of ten nearest extent / 20, so that a workspace
+    of a few metres to a few tens (every shipped mission) is planned in metres and the same
+    mission in millimetres or kilometres is the same program to IPOPT."""
+    return 10.0 ** round(math.log10(extent / 20.0)) if extent > 0 else 1.0
 
 
 def _state_of(mission, name):
