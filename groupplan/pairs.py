@@ -85,13 +85,20 @@ def closest_pairs(dev, Phi_a, Phi_b, *, count=0, floor=0.0):
     dPhi = Phi_b - Phi_a
     norm_d = float(np.linalg.norm(dPhi, 2))
     k = int(min(max(count, 1), n - 1))
+    # the 2k-th smallest of the robots' nearest-neighbour distances bounds the k-th smallest pair
+    # from above (a pair appears at most twice), and so does the 2k-th smallest of any subset of
+    # them: a few neighbours per robot are enough when N is large (k per robot otherwise)
+    k_query = k if 4 * n < 2 * k else min(k, 4)
     found, bound, s_a = [], np.inf, 0.0
     for _ in range(MAX_SAMPLES):
         Phi = (1 - s_a) * Phi_a + s_a * Phi_b
         pts = dev @ Phi.T
         tree = cKDTree(pts)
-        dist, idx = tree.query(pts, k=k + 1)
-        d_k = float(np.sort(dist[:, 1:].ravel())[min(2 * k, dist[:, 1:].size) - 1]) if count else 0.0
+        if count:
+            near = tree.query(pts, k=k_query + 1)[0][:, 1:].ravel()
+            d_k = float(np.partition(near, min(2 * k, near.size) - 1)[min(2 * k, near.size) - 1])
+        else:
+            d_k = 0.0
         reach = max(floor, d_k)
         found.append(tree.query_pairs(reach / (1 - CERTIFICATE_EPS), output_type="ndarray"))
         bound = min(bound, reach)
@@ -105,7 +112,12 @@ def closest_pairs(dev, Phi_a, Phi_b, *, count=0, floor=0.0):
     else:
         raise RuntimeError(f"closest_pairs: the map nearly collapses in this interval (sigma_min = {smin:.3g}); the "
                            f"pairwise distances cannot be certified with {MAX_SAMPLES} samples")
-    pairs = np.unique(np.sort(np.concatenate(found), axis=1), axis=0) if found else np.zeros((0, 2), int)
+    if found:  # each pair once, as i < j (one integer key a pair: a 1-D unique, not a row-wise one)
+        both = np.sort(np.concatenate(found), axis=1).astype(np.int64)
+        key = np.unique(both[:, 0] * n + both[:, 1])
+        pairs = np.column_stack([key // n, key % n])
+    else:
+        pairs = np.zeros((0, 2), int)
     v = dev[pairs[:, 0]] - dev[pairs[:, 1]]
     m, s = interval_minimum(v @ Phi_a.T, v @ Phi_b.T)
     return pairs, m, s, bound
