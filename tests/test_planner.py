@@ -678,7 +678,8 @@ def _in_units(doc, c):
     return out
 
 
-@pytest.mark.parametrize("name, c", [("s_bend", 1e-3), ("s_bend", 1e3), ("paper_tunnel", 1e-3),
+@pytest.mark.parametrize("name, c", [("s_bend", 1e-3), pytest.param("s_bend", 1e3, marks=pytest.mark.slow),
+                                     ("paper_tunnel", 1e-3),
                                      pytest.param("obstacle_field", 1e-2, marks=pytest.mark.slow)])
 def test_a_mission_in_other_units_is_the_same_plan(name, c):
     """The same mission in kilometres (c = 1e-3), centimetres or millimetres (1e3) is the same
