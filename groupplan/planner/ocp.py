@@ -335,14 +335,10 @@ class GroupOCP:
         objective = self._cost(mission)
         loud = mission.solver.verbose if verbose is None else verbose
         # IPOPT starts from the given point and multipliers with a small barrier parameter: the
-        # geodesic warm start is close to the optimum and a re-solve starts at the last one.
-        # MUMPS without its scalings: the program's rows are scaled alike (lengths in metres,
-        # maps near 1), and the scalings cost more than the factorisation (measured: the same
-        # iterates to the last digit, 35-45 % less IPOPT time on s_bend and obstacle_field)
+        # geodesic warm start is close to the optimum and a re-solve starts at the last one
         options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,
                    "constr_viol_tol": 0.1 * self.safety / self.unit, "print_level": 5 if loud else 0, "sb": "yes",
-                   "warm_start_init_point": "yes", "mu_init": 1e-5, "mumps_scaling": 0,
-                   "mumps_permuting_scaling": 0, **mission.solver.ipopt}
+                   "warm_start_init_point": "yes", "mu_init": 1e-5, **mission.solver.ipopt}
         self._viol_tol = float(options["constr_viol_tol"]) * self.unit  # in the mission's units
         self._band = 100 * self._viol_tol  # a held vertex this close to its row binds
         self._compiled = nlp.compile(objective, options, progress=True,
