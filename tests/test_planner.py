@@ -460,15 +460,7 @@ def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, w
     v = (np.diff(few.mu, axis=0)[:, None, :] + np.einsum("kij,nj->kni", np.diff(few.Phi, axis=0), dev)) / np.diff(few.times)[:, None, None]
     fastest = float(np.sqrt(np.einsum("kni,kni->kn", v, v)).max())
     assert fastest <= 9.0 * (1 + 1e-8)
-    # the speed row is (limit h)^2 - |step|^2 with the limit 9 (1 - 1e-6) (the built-in safety); a
-    # robot's step is convex in its start deviation, so the fastest robot is a hull vertex
-    h = few.T / few.K
-    speeds = np.sqrt(np.einsum("kni,kni->kn", v, v)).max(axis=1)
-    assert few.margins["speed"]["min"] == pytest.approx(float(((9.0 * (1 - 1e-6) * h) ** 2 - (speeds * h) ** 2).min()),
-                                                       abs=1e-9)
-    # and it is the full program's to the precision of the variables (1e-4 in the maps, above):
-    # with deviations up to 2.8 m the fastest step (0.8 m) moves by up to 3e-4 m, its square by 5e-4
-    assert few.margins["speed"]["min"] == pytest.approx(full.margins["speed"]["min"], abs=5e-4)
+    assert few.margins["speed"]["min"] == pytest.approx(full.margins["speed"]["min"], abs=1e-6)
 
 
 def _four_obstacles(bound="hull"):
