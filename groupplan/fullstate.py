@@ -45,13 +45,12 @@ def _cell_schedule(mission, knots):
     return out
 
 
-def _build(mission, K, T, schedule, pairs, constrained):
+def _build(mission, K, T, schedule, pairs, constrained, L):
     import casadi as ca
 
     q0 = mission.q0
     N = q0.shape[0]
     nlp = NLP()
-    L = length_unit(mission.workspace.extent)  # the planner's unit of length (IPOPT's tolerances are absolute)
     X = nlp.var("q", 2, N * K, unit=L)  # columns: robot i at knot k is column (k - 1) N + i
     Q = [ca.DM(q0.T)] + [X[:, (k - 1) * N:k * N] for k in range(1, K + 1)]
     h = T / K
@@ -81,19 +80,18 @@ def _build(mission, K, T, schedule, pairs, constrained):
         return nlp, energy, Q
     for wp in mission.waypoints:
         moments_equal(int(round(wp.t / T * K)), wp, wp.name)
-    _containment(nlp, mission, Q, schedule)
-    _motion_limits(nlp, mission, Q, h)
+    _containment(nlp, mission, Q, schedule, L)
+    _motion_limits(nlp, mission, Q, h, L)
     _pair_rows(nlp, mission.constraints.separation, Q, pairs, L)
     return nlp, energy, Q
 
 
-def _containment(nlp, mission, Q, schedule):
+def _containment(nlp, mission, Q, schedule, L):
     """Every robot in its scheduled cell at both knots of every interval, and clear of every
     obstacle through a line of its own (an angle variable per robot, obstacle and interval)."""
     import casadi as ca
 
     r, K, N = mission.robot_radius, len(Q) - 1, Q[0].shape[1]
-    L = length_unit(mission.workspace.extent)
     cells = mission.workspace.free_cells
     for j in range(K):
         for k in (j, j + 1):
@@ -118,12 +116,11 @@ def _containment(nlp, mission, Q, schedule):
                     nlp.geq(obs.near_side(n) - ca.dot(n, Q[k][:, i]) - r, "obstacles", (obs.name, k), unit=L)
 
 
-def _motion_limits(nlp, mission, Q, h):
+def _motion_limits(nlp, mission, Q, h, L):
     """Every robot's speed on every interval and every pairwise distance at the knots."""
     import casadi as ca
 
     c, K, N = mission.constraints, len(Q) - 1, Q[0].shape[1]
-    L = length_unit(mission.workspace.extent)
     if c.max_speed is not None:
         for j in range(K):
             nlp.geq((c.max_speed * h) ** 2 - ca.sum1((Q[j + 1] - Q[j]) ** 2).T, "speed", ("robot speed", j), unit=L**2)
@@ -199,11 +196,12 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     sep = mission.constraints.separation
     best, t_total = None, 0.0
     pairs = _close_pairs(knots, sep, 2.0) if constrained and sep is not None else []
+    L = length_unit(mission.workspace.extent)  # the planner's unit of length (IPOPT's tolerances are absolute)
     for rnd in range(max(1, rounds)):
         schedule = _cell_schedule(mission, knots)
-        nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained)
+        nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained, L)
         comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000},
-                           objective_unit=length_unit(mission.workspace.extent) ** 2)
+                           objective_unit=L**2)
         init = _initial(nlp, mission, knots, pairs)
         sol = comp.solve(comp.initial(init), np.zeros(0))
         t_total += sol.solve_time
