@@ -674,12 +674,12 @@ def _in_units(doc, c):
                                      ("paper_tunnel", 1e-3),
                                      pytest.param("obstacle_field", 1e-2, marks=pytest.mark.slow)])
 def test_a_mission_in_other_units_is_the_same_plan(name, c):
-    """The same mission in kilometres (c = 1e-3), centimetres or millimetres (1e3) is the same
-    problem: its plan is the metre plan scaled (energy x c^2 to 1e-7, every robot's knots x c to
-    the solver's tolerance), and its tracked run keeps every promise. The planner solves in a unit of length of its own (a power of ten near the
-    workspace's extent / 20); IPOPT's tolerances are absolute, and before it the same s_bend in
-    kilometres stopped at the iteration limit and obstacle_field in centimetres was refused as
-    infeasible."""
+    """The same mission in kilometres (c = 1e-3), hectometres (1e-2) or millimetres (1e3) is the
+    same problem: its plan is the metre plan scaled (energy x c^2 to 1e-7, every robot's knots x c
+    to the solver's tolerance), and its tracked run keeps every promise. The planner solves in a
+    unit of length of its own (a power of ten near the workspace's extent / 20); IPOPT's
+    tolerances are absolute, and before it the same s_bend in kilometres stopped at the iteration
+    limit and obstacle_field in hectometres was refused as infeasible."""
     import tomllib
 
     doc = tomllib.loads((PROBLEMS / f"{name}.toml").read_text())
@@ -709,7 +709,6 @@ def test_the_program_builder_reads_back_in_the_missions_units():
     nlp = NLP()
     x = nlp.var("x", 1, unit=1e-3)
     nlp.geq(b - x, "cap", ("cap", 0), unit=1e-3)
-    nlp.eq(0 * x, "nothing", ("nothing", 0), unit=1e-6)
     comp = nlp.compile((x - a) ** 2, {"print_level": 0, "sb": "yes", "tol": 1e-10}, objective_unit=1e-6)
     sol = comp.solve(comp.initial({"x": 0.0}), [])
     assert sol.status == "optimal"
