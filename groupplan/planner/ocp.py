@@ -41,8 +41,7 @@ import numpy as np
 from .._validate import as_whole
 from ..errors import InfeasibleProblemError, InputError, IterationLimitError, SolverError
 from ..mission import MAX_INTERVALS, Mission, Target
-from ..pairs import closest_pairs
-from . import precheck
+from . import pair_rows, precheck
 from .enclosure import EllipseEnclosure, HullEnclosure, hull_of
 from .lines import ObstacleLines
 from .nlp import NLP, STATUSES
@@ -544,50 +543,17 @@ class GroupOCP:
         return x, gap, bool(changed.any())
 
     def _slot_values(self, st, Phi_k, sep, current=None):
-        """Pair slots of every knot 1..K for the motion Phi_k (knots (K + 1, 2, 2)).
-
-        Each knot's slots hold the pairs that come closest over its two intervals. With
-        ``current`` (the slots the motion was solved with) the binding ones stay (dropping them
-        makes the rounds cycle), violators come in, then the closest others. Returns the slots
-        (2, S K); each interval's exact smallest distance over every pair (K,), certified by
-        :func:`closest_pairs`; whether that pair was slotted at both of the interval's knots (K,)
-        bool (then it dips between them); and whether a knot has more binding or violating pairs
-        than slots.
+        """Pair slots of every knot 1..K for the motion Phi_k (knots (K + 1, 2, 2)), by
+        :mod:`.pair_rows`: each knot's slots hold the pairs that come closest over its two
+        intervals; with ``current`` (the slots the motion was solved with) the binding ones stay,
+        violators come in, then the closest others. Returns the slots (2, S K); each interval's
+        exact smallest distance over every pair (K,), certified; whether that pair was slotted at
+        both of the interval's knots (K,) bool (then it dips between them); and whether a knot has
+        more binding or violating pairs than slots.
         """
-        S, K = self.slots, self.K
+        per_interval, minimum = pair_rows.candidates(st.dev, Phi_k, self.slots, 1.5 * sep)
         scale = 1e10 / max(st.l_max, 1e-300)
-        per_interval, minimum = [], np.full(K, np.inf)
-        for j in range(K):
-            pairs, minima, _, bound = closest_pairs(st.dev, Phi_k[j], Phi_k[j + 1], count=S, floor=1.5 * sep)
-            order = np.argsort(minima)
-            order = order[:max(4 * S, int(np.sum(minima <= 1.5 * sep)))]
-            v = st.dev[pairs[order, 0]] - st.dev[pairs[order, 1]]
-            flip = (v[:, 0] < 0) | ((v[:, 0] == 0) & (v[:, 1] < 0))  # a pair and its reverse are one
-            v[flip] *= -1
-            per_interval.append((np.round(v * scale).astype(np.int64), v, minima[order]))
-            minimum[j] = min(float(minima.min()) if minima.size else np.inf, bound)
-        slotted = [set() if current is None else set(map(tuple, np.round(
-            _canonical(current[:, (k - 1) * S:k * S].T) * scale).astype(np.int64).tolist())) for k in range(1, K + 1)]
-        inside = np.array([keys.size > 0 and (j == 0 or tuple(keys[0]) in slotted[j - 1]) and tuple(keys[0]) in slotted[j]
-                           for j, (keys, _, _) in enumerate(per_interval)])
-        vecs = np.zeros((2, S * K))
-        overflow = False
-        for k in range(1, K + 1):
-            parts = [per_interval[k - 1]] + ([per_interval[k]] if k < K else [])
-            keys = np.concatenate([p[0] for p in parts])
-            v = np.concatenate([p[1] for p in parts])
-            m = np.concatenate([p[2] for p in parts])
-            order = np.argsort(m, kind="stable")
-            _, first = np.unique(keys[order], axis=0, return_index=True)
-            sel = order[np.sort(first)]
-            was = np.array([tuple(x) in slotted[k - 1] for x in keys[sel].tolist()], dtype=bool)
-            rank = np.where(was & (m[sel] <= sep * (1 + 1e-2)), 0, np.where(m[sel] < sep, 1, np.where(was, 2, 3)))
-            pick = sel[np.lexsort((m[sel], rank))][:S]
-            overflow |= current is not None and int(np.sum(rank <= 1)) > S
-            chosen = v[pick]
-            if len(chosen) < S:  # fewer distinct pairs than slots: repeat one
-                chosen = np.vstack([chosen, np.repeat(chosen[:1], S - len(chosen), axis=0)])
-            vecs[:, (k - 1) * S:k * S] = chosen.T
+        vecs, inside, overflow = pair_rows.choose(per_interval, self.slots, sep, scale, current)
         return vecs, minimum, inside, overflow
 
     def _hull_check(self, mission, st, x, params):
@@ -857,14 +823,6 @@ def length_unit(extent):
     of a few metres to a few tens (every shipped mission) is planned in metres and the same
     mission in millimetres or kilometres is the same program to IPOPT."""
     return 10.0 ** round(math.log10(extent / 20.0)) if extent > 0 else 1.0
-
-
-def _canonical(v):
-    """Pair vectors with the sign that makes them comparable (x > 0, or x = 0 and y >= 0)."""
-    v = np.array(v, dtype=float)
-    flip = (v[:, 0] < 0) | ((v[:, 0] == 0) & (v[:, 1] < 0))
-    v[flip] *= -1
-    return v
 
 
 def _state_of(mission, name):
