@@ -607,6 +607,86 @@ def test_obstacles_are_cleared_by_every_robot():
     assert run.passed and run.min_clearance > 0
 
 
+def _moved_obstacle_field():
+    """obstacle_field with its obstacles moved by up to 0.5 m, separation 0.252 and another jitter
+    seed (one of 20 random variants; 6 of them were refused as infeasible from the first route)."""
+    text = (PROBLEMS / "obstacle_field.toml").read_text()
+    for old, new in (("seed = 7", "seed = 210"), ("center = [5.0, 4.5]", "center = [5.474, 4.769]"),
+                     ("center = [9.5, 9.0]", "center = [9.103, 8.476]"),
+                     ("[[6.5, 1.0], [10.0, 1.5], [9.0, 5.0], [6.8, 4.0]]",
+                      "[[6.325, 1.355], [9.825, 1.855], [8.825, 5.355], [6.625, 4.355]]"),
+                     ("[[2.0, 7.0], [5.5, 8.0], [4.5, 11.5], [1.5, 10.0]]",
+                      "[[2.329, 6.878], [5.829, 7.878], [4.829, 11.378], [1.829, 9.878]]"),
+                     ("separation = 0.2", "separation = 0.252")):
+        assert old in text
+        text = text.replace(old, new)
+    import tomllib
+
+    return gp.problem_from_dict(tomllib.loads(text))
+
+
+@pytest.mark.slow
+def test_a_mission_refused_from_the_first_route_plans_from_a_wider_one():
+    """The moved obstacle field: from the first route around the obstacles IPOPT declared the
+    mission infeasible (Infeasible_Problem_Detected after 376 iterations, the previous main), as
+    the group cannot squeeze through the gap that route takes; it plans from the route with twice
+    the room. Checked independently of the program's rows: every robot's exact positions sampled
+    along the plan clear every obstacle (Workspace.clearance), and the exact closest pair over
+    every interval (Plan.closest_pair) keeps the separation (IPOPT's tolerance on the rows, 1e-8
+    of the 17 m workspace)."""
+    mission = _moved_obstacle_field()
+    plan = gp.GroupOCP(mission).solve()
+    assert plan.success and plan.info["routes"] == 2
+    times = np.linspace(0.0, plan.T, 801)
+    pts = plan.robot_positions(times).reshape(-1, 2)
+    assert mission.workspace.clearance(pts, mission.robot_radius).min() >= -1e-7
+    closest = plan.closest_pair()
+    assert closest["exact"] and closest["distance"] >= mission.constraints.separation * (1 - 1e-6)
+
+
+def test_an_infeasible_verdict_among_obstacles_is_tried_again_from_wider_routes(monkeypatch):
+    """The rerouting mechanism on a small mission: the first solve is made to come back infeasible;
+    the planner starts again from the geodesic along a route with ROUTE_WIDENING[0] times the room
+    (a route farther from the obstacles), returns that plan (verify's per-robot check of every
+    obstacle passes), adds up the attempts' iterations, and counts the routes. Without obstacles there is no
+    second route, and the refusal says how many routes were tried."""
+    import groupplan.planner.ocp as ocp_module
+
+    mission = _four_obstacles()
+    plain = gp.GroupOCP(mission).solve()
+    assert plain.info["routes"] == 1
+    real = ocp_module.GroupOCP._solve_rounds
+    seen = []
+
+    def first_infeasible(self, mission, st, cell_of, mu_w, warm_start, rebuilt):
+        plan = real(self, mission, st, cell_of, mu_w, warm_start, rebuilt)
+        seen.append((mu_w.copy(), plan.iterations))
+        if len(seen) == 1:
+            plan.status, plan.ipopt_status = "infeasible", "Infeasible_Problem_Detected"
+        return plan
+
+    monkeypatch.setattr(ocp_module.GroupOCP, "_solve_rounds", first_infeasible)
+    again = gp.GroupOCP(mission).solve()
+    assert len(seen) == 2 and again.info["routes"] == 2 and again.success
+    assert again.iterations == seen[0][1] + seen[1][1]
+    clear = [mission.workspace.clearance(mu_w, 0.0).min() for mu_w, _ in seen]
+    assert clear[1] > clear[0]  # the second route keeps farther from the obstacles
+    assert gp.verify(mission, again, full_state=False)["plan_free_space"].passed
+
+    def always_infeasible(self, *args):
+        plan = real(self, *args)
+        plan.status, plan.ipopt_status = "infeasible", "Infeasible_Problem_Detected"
+        return plan
+
+    monkeypatch.setattr(ocp_module.GroupOCP, "_solve_rounds", always_infeasible)
+    with pytest.raises(gp.InfeasibleProblemError, match=r"IPOPT started from 3 routes around the obstacles"):
+        gp.GroupOCP(mission).solve()
+    seen.clear()
+    monkeypatch.setattr(ocp_module.GroupOCP, "_solve_rounds", first_infeasible)
+    free = gp.GroupOCP(free_space("covariance")).solve(raise_on_failure=False)
+    assert len(seen) == 1 and free.info["routes"] == 1 and free.status == "infeasible"
+
+
 def test_an_acceptable_but_not_optimal_plan_warns():
     """IPOPT stopping at its 'acceptable' level (forced here through solver.ipopt) is reported as
     status 'inaccurate' with a warning, never as optimal."""

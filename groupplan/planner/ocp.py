@@ -65,6 +65,13 @@ ROUNDS = 8
 SEPARATION_SLACK = 1e-6
 #: Estimated constraint rows above which a mission is refused before building (a documented limit).
 MAX_ROWS = 250_000
+#: Among obstacles (no corridor cells), a plan IPOPT declares infeasible is tried again from warm
+#: starts routed around the obstacles with this many times the first route's room: the first
+#: route may take a gap the group cannot pass (its separation keeps it from squeezing), from
+#: which IPOPT finds no way out. Measured on 20 variants of obstacle_field (obstacles moved by up
+#: to 0.7 m, separation 0.20-0.28): 6 were refused from the first route, and every one planned
+#: from a route with 2x or 3x the room.
+ROUTE_WIDENING = (2.0, 3.0)
 
 
 @dataclass
@@ -228,6 +235,8 @@ class GroupOCP:
             self._key = key
         prep_time = time.perf_counter() - t_start
         result = self._solve_rounds(mission, st, cell_of, mu_w, warm_start, rebuilt)
+        if schedule is None and not isinstance(warm_start, Plan):
+            result = self._reroute(mission, st, cell_of, mu_w, result)
         result.build_time = prep_time  # preparation and (when rebuilt) the build
         result.info.update(rebuilt=rebuilt, builds=self.builds, pair_slots=self.slots, line_slots=self.lines.slots,
                            hull_vertices=len(st.hull), hull_exact=st.hull_exact)
@@ -290,17 +299,50 @@ class GroupOCP:
     def _schedule(self, mission, st, first, fits):
         cell_of, mu_w = schedule(mission.workspace, mission.robot_radius, st.mu0, first, self._legs(mission, fits),
                                  self.K)
-        ws = mission.workspace
-        if self.obstacles and not ws.cells:
+        if self.obstacles and not mission.workspace.cells:
             # route the warm start's mean around the obstacles, with room for a shrunken group
-            room = mission.robot_radius + 0.5 * float(np.sqrt(mission.abstraction.lambda_min(st.Sigma0)))
-            for _ in range(4):
-                path = grid_path(ws, st.mu0, mu_w[-1], room)
-                if path is not None:
-                    mu_w = resample(path, self.K + 1)
-                    break
-                room *= 0.5
+            routed = self._route(mission, st, mu_w[-1], self._room(mission, st))
+            mu_w = mu_w if routed is None else routed
         return cell_of, mu_w
+
+    def _room(self, mission, st):
+        """Room the warm start's route keeps from the obstacles: the robot radius and half the
+        start formation's standard deviation across its narrowest axis."""
+        return mission.robot_radius + 0.5 * float(np.sqrt(mission.abstraction.lambda_min(st.Sigma0)))
+
+    def _route(self, mission, st, goal, room):
+        """The warm start's means (K + 1, 2) along the shortest grid path around the obstacles
+        that keeps ``room`` from them (halved up to three times when there is none), or None."""
+        for _ in range(4):
+            path = grid_path(mission.workspace, st.mu0, goal, room)
+            if path is not None:
+                return resample(path, self.K + 1)
+            room *= 0.5
+        return None
+
+    def _reroute(self, mission, st, cell_of, mu_w, result):
+        """A plan refused as infeasible among obstacles, tried again from wider routes
+        (:data:`ROUTE_WIDENING`); the first that plans is the result. Iterations and solve time
+        add up over the attempts; ``info["routes"]`` counts them."""
+        routed = bool(self.obstacles) and not mission.workspace.cells
+        refused = result.status == "infeasible" or (result.status == "failed" and "failure" in result.info)
+        result.info["routes"] = 1
+        if not (routed and refused):
+            return result
+        tried, iterations, solve_time = [mu_w], result.iterations, result.solve_time
+        for factor in ROUTE_WIDENING:
+            alt_w = self._route(mission, st, mu_w[-1], factor * self._room(mission, st))
+            if alt_w is None or any(np.allclose(alt_w, w) for w in tried):
+                continue
+            tried.append(alt_w)
+            alt = self._solve_rounds(mission, st, cell_of, alt_w, "geodesic", False)
+            iterations, solve_time = iterations + alt.iterations, solve_time + alt.solve_time
+            if alt.success or not (alt.status == "infeasible" or "failure" in alt.info):
+                result = alt
+                break
+        result.iterations, result.solve_time = iterations, solve_time
+        result.info["routes"] = len(tried)
+        return result
 
     def _pair_slots(self, mission, st):
         if mission.constraints.separation is None or mission.abstraction.preserves_shape:
@@ -792,9 +834,11 @@ class GroupOCP:
             # IPOPT's last iterate (a point of least infeasibility) names every family it could not meet
             what = "; ".join(f"the {k} constraint by {-v['min']:.4g} at {v['where']}" for k, v in violated[:4]) or \
                 "no single constraint family stands out"
+            routes = plan.info.get("routes", 1)
+            tried = f" (IPOPT started from {routes} routes around the obstacles)" if routes > 1 else ""
             return InfeasibleProblemError(
-                f"planning failed ({plan.ipopt_status}): violated at IPOPT's last iterate: {what}; the mission is "
-                f"probably infeasible there (a narrower cell than the group can pass, an obstacle in the way, a "
+                f"planning failed ({plan.ipopt_status}): violated at IPOPT's last iterate{tried}: {what}; the mission "
+                f"is probably infeasible there (a narrower cell than the group can pass, an obstacle in the way, a "
                 f"speed limit or horizon too short for the distance)")
         return SolverError(f"planning failed: IPOPT returned {plan.ipopt_status} (status {plan.status!r}) after "
                            f"{plan.iterations} iterations; try more solver.intervals or solver.verbose = true")
