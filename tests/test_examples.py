@@ -96,3 +96,16 @@ def test_l_corridor_controller(tmp_path):
             j = min(int(np.searchsorted(starts, t, side="right") - 1), len(rows) - 1)
             got = [polynomial.polyval(t - starts[j], rows[j, 1 + 8 * a:9 + 8 * a]) for a in (0, 1)]
             assert np.abs(np.array(got) - want).max() <= 1e-9
+
+
+@pytest.mark.slow  # plans and tracks an obstacle_field variant: several seconds
+def test_obstacle_field_variants():
+    """Variant 4 is the planner test's moved obstacle field (the same obstacles and separation,
+    drawn from the example's seed): the example builds it, and variant 10 plans from the first
+    route and is tracked with every promise kept."""
+    example = load("obstacle_field_variants")
+    four = example.variant(4)
+    assert four.constraints.separation == pytest.approx(0.252)
+    assert [o.centre.tolist() for o in four.workspace.obstacles[:2]] == [[5.474, 4.769], [9.103, 8.476]]
+    rows = example.run([10])
+    assert rows[0]["passed"] and rows[0]["routes"] == 1 and rows[0]["status"] == "optimal"
