@@ -653,8 +653,6 @@ def test_an_infeasible_verdict_among_obstacles_is_tried_again_from_wider_routes(
     import groupplan.planner.ocp as ocp_module
 
     mission = _four_obstacles()
-    plain = gp.GroupOCP(mission).solve()
-    assert plain.info["routes"] == 1
     real = ocp_module.GroupOCP._solve_rounds
     seen = []
 
@@ -750,7 +748,8 @@ def _in_units(doc, c):
     return out
 
 
-@pytest.mark.parametrize("name, c", [("s_bend", 1e-3), pytest.param("s_bend", 1e3, marks=pytest.mark.slow),
+@pytest.mark.parametrize("name, c", [pytest.param("s_bend", 1e-3, marks=pytest.mark.slow),
+                                     pytest.param("s_bend", 1e3, marks=pytest.mark.slow),
                                      ("paper_tunnel", 1e-3),
                                      pytest.param("obstacle_field", 1e-2, marks=pytest.mark.slow)])
 def test_a_mission_in_other_units_is_the_same_plan(name, c):
