@@ -106,6 +106,23 @@ def test_the_choice_of_pair_rows_is_the_reference_procedure_exactly(kind, n, S, 
         np.testing.assert_array_equal(got[2], want[2], err_msg=f"inside, round {round_}")
         assert got[3] == want[3]
         current = got[0]
+    # slots from a smaller program (the planner's rounds grow the slots and read the old ones
+    # knot by knot at the new width): knots past the old slots' end hold nothing
+    if S > 1:
+        fewer = _ours(dev, motions[0], S // 2, sep)[0]
+        want, got = _reference(dev, motions[0], S, sep, fewer), _ours(dev, motions[0], S, sep, fewer)
+        for a, b in zip(got[:3], want[:3]):
+            np.testing.assert_array_equal(a, b)
+        assert got[3] == want[3]
+    # every other knot holds no pair of the formation: an interval's closest pair is held at one
+    # of its knots only
+    late = current.copy()
+    for k in range(1, K, 2):
+        late[:, k * S:(k + 1) * S] = 7.0 * (1 + np.arange(S))
+    want, got = _reference(dev, motions[0], S, sep, late), _ours(dev, motions[0], S, sep, late)
+    for a, b in zip(got[:3], want[:3]):
+        np.testing.assert_array_equal(a, b)
+    assert got[3] == want[3]
 
 
 def test_pair_rows_hold_each_intervals_closest_pair_and_its_exact_minimum():

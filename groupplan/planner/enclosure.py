@@ -64,6 +64,28 @@ def _outer_polygon(verts, count):
     return np.array([np.linalg.solve(np.vstack([n[i], n[nxt[i]]]), [c[i], c[nxt[i]]]) for i in range(count)])
 
 
+def _hull_inside(P, mu, W, A, b, margin, width):
+    import casadi as ca
+
+    U = P.T @ ca.DM(A.T)  # (2, faces): a_i . Phi_k w = (Phi_k^T a_i) . w
+    const = ca.DM(b) - ca.DM(A) @ mu - margin
+    rep = np.repeat(np.arange(len(b)), width).tolist()
+    return const[rep] - ca.sum1(U[:, rep] * W).T
+
+
+def _traced(owner, key, rows, *shapes):
+    """``rows`` (a builder of one knot's rows from symbols of ``shapes``) traced once into a
+    CasADi Function, cached on ``owner`` under ``key``: a knot's rows are then one call, not one
+    per operation (calling it on the knot's expressions gives the same expressions)."""
+    import casadi as ca
+
+    cache = owner.__dict__.setdefault("_traced_rows", {})
+    if key not in cache:
+        syms = [ca.SX.sym(f"a{i}", *shape) for i, shape in enumerate(shapes)]
+        cache[key] = ca.Function("rows", syms, [rows(*syms)])
+    return cache[key]
+
+
 class HullEnclosure:
     """The robots' convex hull (exact): its vertices move with the affine map.
 
@@ -152,16 +174,11 @@ class HullEnclosure:
     def inside(self, ocp, k, A, b, margin, tag):
         """``b_i - a_i . x - margin`` at knot k for the slotted hull vertices x of every face i
         (a group per face, ``width`` rows each)."""
-        import casadi as ca
-
         A, b = np.asarray(A, float), np.asarray(b, float)
-        w = self.width
         W = self._slots(len(b), tag)
         self._faces.extend((k, A[i], float(b[i]), float(margin)) for i in range(len(b)))
-        U = ocp.Phis[k].T @ ca.DM(A.T)  # (2, faces): a_i . Phi_k w = (Phi_k^T a_i) . w
-        const = ca.DM(b) - ca.DM(A) @ ocp.MU[:, k] - margin
-        rep = np.repeat(np.arange(len(b)), w).tolist()
-        return const[rep] - ca.sum1(U[:, rep] * W).T
+        return _traced(self, ("inside", A.tobytes(), b.tobytes(), float(margin), self.width), lambda P, mu, W: (
+            _hull_inside(P, mu, W, A, b, margin, self.width)), (2, 2), (2, 1), W.shape)(ocp.Phis[k], ocp.MU[:, k], W)
 
     def beyond(self, ocp, k, n, beta, margin):
         """``beta - n . x - margin`` for every hull vertex x at knot k: the set on the near side
@@ -220,8 +237,14 @@ class EllipseEnclosure:
     def inside(self, ocp, k, A, b, margin, tag):
         import casadi as ca
 
-        A = np.asarray(A, float)
-        return ca.DM(b) - ca.DM(A) @ ocp.MU[:, k] - self._support(ocp, k, ca.DM(A.T)) - margin
+        A, b = np.asarray(A, float), np.asarray(b, float)
+        ab = self.abstraction
+
+        def rows(P, mu, F0, rho):
+            return ca.DM(b) - ca.DM(A) @ mu - ca.sqrt(rho) * ab.support_expr(P, F0, ca.DM(A.T)) - margin
+
+        fn = _traced(self, ("inside", A.tobytes(), b.tobytes(), float(margin)), rows, (2, 2), (2, 1), (2, 2), (1, 1))
+        return fn(ocp.Phis[k], ocp.MU[:, k], ocp.F0, self.rho)
 
     def beyond(self, ocp, k, n, beta, margin):
         return beta - n.T @ ocp.MU[:, k] - self._support(ocp, k, n) - margin

@@ -144,6 +144,28 @@ class NLP:
         """Rows ``expr == 0``, tagged (write ``a - b`` for ``a == b``; b may be a parameter)."""
         self._rows(expr, family, where, True, unit)
 
+    def knot_rows(self, block, specs):
+        """Rows laid out column by column: ``block`` (r, n) holds in column j the rows of
+        instance j (a knot or an interval), as a loop over j of :meth:`geq` / :meth:`eq` calls
+        would lay them out, in one CasADi operation instead of several per instance.
+
+        ``specs``: the row groups of a column, in order, as ``(rows, family, equality, unit,
+        where)`` with ``where(j)`` the group's tag in column j; they must add up to r rows."""
+        ca = self.ca
+        block = ca.SX(block)
+        if sum(spec[0] for spec in specs) != block.size1():
+            raise ValueError(f"specs describe {sum(spec[0] for spec in specs)} rows; the block has {block.size1()}")
+        parts, r0 = [], 0
+        for rows, _, _, unit, _ in specs:
+            part = block[r0:r0 + rows, :]
+            parts.append(part if float(unit) == 1.0 else part / float(unit))
+            r0 += rows
+        self._g.append(ca.vec(ca.vertcat(*parts)))
+        for j in range(block.size2()):
+            for rows, family, equality, unit, where in specs:
+                self.tags.append(Tag(family, where(j), self.ng, self.ng + rows, equality, float(unit)))
+                self.ng += rows
+
     def row_units(self):
         """Each row's unit (ng,)."""
         u = np.ones(self.ng)

@@ -403,24 +403,42 @@ class GroupOCP:
         """Separating lines for each interval's nearest obstacles (:class:`ObstacleLines`)."""
         self.lines.declare(self, self.nlp)
 
+    def _knotwise(self, rows_of, first, *shared):
+        """``rows_of(P, ..., *shared)`` (a list of expressions) at every knot from ``first`` on
+        (P the knot's map; with ``first`` = 0 also the next knot's, for the intervals), as an
+        (r, n) block: the builder is traced once on symbols and mapped over the knots, one CasADi
+        call instead of several per knot (the same expressions)."""
+        import casadi as ca
+
+        P = [ca.SX.sym("P", 2, 2)] + ([ca.SX.sym("Q", 2, 2)] if first == 0 else [])
+        args = [ca.SX.sym(f"a{i}", ca.SX(a).shape) for i, a in enumerate(shared)]
+        rows = rows_of(*P, *args)
+        if not rows:
+            return None
+        fn = ca.Function("knot_rows", P + args, [ca.vertcat(*rows)])
+        maps = [ca.horzcat(*self.Phis[:-1]), ca.horzcat(*self.Phis[1:])] if first == 0 else \
+            [ca.horzcat(*self.Phis[first:])]
+        return fn.map(len(self.Phis) - 1 if first == 0 else len(self.Phis) - first)(*maps, *shared)
+
     def _step_maps(self, mission):
         """Symmetric positive definite step maps: the decoupled law realises the planned motion."""
         ab = mission.abstraction
         det_F0 = self.F0[0, 0] * self.F0[1, 1] - self.F0[0, 1] * self.F0[1, 0]
         det_floor = 0.5 * self.floor**2 / (det_F0**2 + 1e-300)
-        for j in range(self.K):
-            eqs, geqs = ab.step_rows(self.Phis[j], self.Phis[j + 1], det_floor)
-            for e in eqs:
-                self.nlp.eq(e, "step map symmetry", ("step map", j))
-            for g in geqs:
-                self.nlp.geq(g, "step map", ("step map", j))
+        n_eq = len(ab.step_rows(np.eye(2), np.eye(2), 0.0)[0])
+        block = self._knotwise(lambda Pa, Pb, df: sum(ab.step_rows(Pa, Pb, df), []), 0, det_floor)
+        if block is not None:
+            where = lambda j: ("step map", j)  # noqa: E731
+            self.nlp.knot_rows(block, [(1, "step map symmetry", True, 1.0, where)] * n_eq +
+                               [(1, "step map", False, 1.0, where)] * (block.size1() - n_eq))
 
     def _degeneracy(self, mission):
         self.floor = self.nlp.param("floor", 1)
-        for k in range(1, self.K + 1):
-            rows = mission.abstraction.floor_rows(self.Phis[k], self.F0, self.floor)
-            for row, power in zip(rows, mission.abstraction.floor_row_powers):
-                self.nlp.geq(row, "degeneracy", ("lambda_min(Sigma)", k), unit=self.unit**power)
+        ab = mission.abstraction
+        block = self._knotwise(lambda P, F0, floor: list(ab.floor_rows(P, F0, floor)), 1, self.F0, self.floor)
+        where = lambda j: ("lambda_min(Sigma)", j + 1)  # noqa: E731
+        self.nlp.knot_rows(block, [(1, "degeneracy", False, self.unit**power, where)
+                                   for power in ab.floor_row_powers])
 
     def _grouping(self, mission):
         """Every pairwise distance <= D at the knots (convex: holds in between)."""
@@ -462,17 +480,18 @@ class GroupOCP:
         # Hessian (measured: the program builds and iterates faster than with quadratic rows)
         # the slots' pair vectors v enter as their squares (v_x^2, 2 v_x v_y, v_y^2), each knot's
         # targets as (s_k + safety)^2: the rows are gram . quad - target, nothing else in the graph
-        S = self.slots
-        self.quads = self.nlp.param("pair_quads", 3, S * self.K)
-        self.targets = self.nlp.param("pair_targets", self.K)
-        gram = self.nlp.var("gram", 3, self.K)
-        for k in range(1, self.K + 1):
-            P = self.Phis[k]
-            self.nlp.eq(gram[:, k - 1] - ca.vertcat(P[0, 0] ** 2 + P[1, 0] ** 2, P[0, 0] * P[0, 1] + P[1, 0] * P[1, 1],
-                                                    P[0, 1] ** 2 + P[1, 1] ** 2), "separation", ("Gram matrix", k))
-            quad = self.quads[:, (k - 1) * S:k * S]
-            self.nlp.geq((gram[:, k - 1].T @ quad).T - self.targets[k - 1], "separation", ("closest pairs", k),
-                         unit=self.unit**2)
+        S, K = self.slots, self.K
+        self.quads = self.nlp.param("pair_quads", 3, S * K)
+        self.targets = self.nlp.param("pair_targets", K)
+        gram = self.nlp.var("gram", 3, K)
+        entries = self._knotwise(lambda P: [P[0, 0] ** 2 + P[1, 0] ** 2, P[0, 0] * P[0, 1] + P[1, 0] * P[1, 1],
+                                            P[0, 1] ** 2 + P[1, 1] ** 2], 1)
+        # each knot's slots: gram_k . quad - target_k, for every slot of every knot at once
+        pairs = ca.reshape(ca.sum1(gram[:, np.repeat(np.arange(K), S).tolist()] * self.quads), S, K) - \
+            ca.repmat(self.targets.T, S, 1)
+        self.nlp.knot_rows(ca.vertcat(gram - entries, pairs),
+                           [(3, "separation", True, 1.0, lambda j: ("Gram matrix", j + 1)),
+                            (S, "separation", False, self.unit**2, lambda j: ("closest pairs", j + 1))])
 
     def _speed(self, mission):
         vmax = mission.constraints.max_speed
@@ -507,11 +526,11 @@ class GroupOCP:
         """Exact robot energy per robot (the optimiser is the same for any N), or the time."""
         import casadi as ca
 
+        steps = self._knotwise(lambda Pa, Pb, F0: [ca.sumsqr((Pb - Pa) @ F0)], 0, self.F0)
+        dmu = self.MU[:, 1:] - self.MU[:, :-1]
         energy = 0
-        for j in range(self.K):
-            dmu = self.MU[:, j + 1] - self.MU[:, j]
-            dF = (self.Phis[j + 1] - self.Phis[j]) @ self.F0
-            energy += (ca.sumsqr(dmu) + ca.sumsqr(dF)) / self.h
+        for term in ca.horzsplit((ca.sum1(dmu**2) + steps) / self.h):  # summed in order, as the energy is
+            energy += term
         self.energy_expr = energy
         return self.Tsym + 1e-6 * energy if mission.cost == "time" else energy
 

@@ -85,6 +85,10 @@ def choose(per_interval, slots, sep, scale, current=None):
     Returns the slots (2, S K); whether each interval's closest pair was slotted at both of its
     knots (K,) bool (then it dips between them); and whether a knot has more binding or
     violating pairs than slots.
+
+    Every knot at once: each knot's candidates (its two intervals' lists, the earlier first) are a
+    row of one padded array, ordered by their minimum (stable), the first of each pair kept, then
+    ranked: held and binding, violating, held, the others; ties by minimum, then by that order.
     """
     S, K = slots, len(per_interval)
     keys = [np.round(v * scale).astype(np.int64) for v, _ in per_interval]
@@ -93,28 +97,46 @@ def choose(per_interval, slots, sep, scale, current=None):
     every = np.concatenate(keys + ([held] if held is not None else []))
     _, ids = np.unique(every, axis=0, return_inverse=True)
     ids = ids.ravel()
-    bounds = np.cumsum([0] + [len(k) for k in keys])
-    cand = [ids[bounds[k]:bounds[k + 1]] for k in range(K)]
-    slotted = [np.zeros(0, np.int64) if held is None else ids[bounds[-1] + k * S:bounds[-1] + (k + 1) * S]
-               for k in range(K)]
-    inside = np.array([c.size > 0 and (j == 0 or c[0] in slotted[j - 1]) and c[0] in slotted[j]
-                       for j, c in enumerate(cand)], dtype=bool)
-    vecs = np.zeros((2, S * K))
-    overflow = False
-    for k in range(1, K + 1):
-        parts = [k - 1] + ([k] if k < K else [])
-        c = np.concatenate([cand[j] for j in parts])
-        v = np.concatenate([per_interval[j][0] for j in parts])
-        m = np.concatenate([per_interval[j][1] for j in parts])
-        order = np.argsort(m, kind="stable")
-        _, first = np.unique(c[order], return_index=True)
-        sel = order[np.sort(first)]
-        was = np.isin(c[sel], slotted[k - 1])
-        rank = np.where(was & (m[sel] <= sep * (1 + 1e-2)), 0, np.where(m[sel] < sep, 1, np.where(was, 2, 3)))
-        pick = sel[np.lexsort((m[sel], rank))][:S]
-        overflow |= current is not None and int(np.sum(rank <= 1)) > S
-        chosen = v[pick]
-        if len(chosen) < S:  # fewer distinct pairs than slots: repeat one
-            chosen = np.vstack([chosen, np.repeat(chosen[:1], S - len(chosen), axis=0)])
-        vecs[:, (k - 1) * S:k * S] = chosen.T
+    sizes = np.array([len(k) for k in keys])
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    if held is None:
+        slotted = np.full((K, 0), -1)
+    else:  # knot k holds current's columns (k - 1) S .. k S - 1 (fewer, or none, when it has fewer)
+        cols = np.arange(K)[:, None] * S + np.arange(S)[None, :]
+        slotted = np.where(cols < len(held), ids[bounds[-1]:][np.minimum(cols, len(held) - 1)], -1)
+    # interval j's candidates padded to a common length: ids (-1 for padding), minima (inf), rows of v
+    width = max(int(sizes.max()), 1)
+    col = np.arange(width)[None, :]
+    real = col < sizes[:, None]
+    flat = np.where(real, bounds[:-1, None] + col, 0)
+    cid = np.where(real, ids[flat], -1)
+    cm = np.where(real, np.concatenate([m for _, m in per_interval])[flat] if bounds[-1] else np.inf, np.inf)
+    first_id = cid[:, 0]
+    inside = (sizes > 0) & np.any(slotted == first_id[:, None], axis=1)
+    inside[1:] &= np.any(slotted[:-1] == first_id[1:, None], axis=1)
+    # knot k (1..K): interval k - 1's candidates, then interval k's (none after the last)
+    pad = lambda a, fill: np.vstack([a[1:], np.full((1, width), fill, dtype=a.dtype)])  # noqa: E731
+    kid = np.hstack([cid, pad(cid, -1)])
+    km = np.hstack([cm, pad(cm, np.inf)])
+    kflat = np.hstack([flat, pad(flat, 0)])
+    order = np.argsort(km, axis=1, kind="stable")
+    kid, km, kflat = (np.take_along_axis(a, order, axis=1) for a in (kid, km, kflat))
+    # the first of each pair in that order (over the flattened rows: row-major keeps it per row)
+    row = np.arange(K)[:, None]
+    _, firsts = np.unique((row * (int(ids.max()) + 2) + kid + 1).ravel(), return_index=True)
+    keep = np.zeros(kid.size, dtype=bool)
+    keep[firsts] = True
+    keep = keep.reshape(kid.shape) & (kid >= 0)
+    was = np.any(kid[:, :, None] == slotted[:, None, :], axis=2) if held is not None else np.zeros(kid.shape, bool)
+    rank = np.where(was & (km <= sep * (1 + 1e-2)), 0, np.where(km < sep, 1, np.where(was, 2, 3)))
+    overflow = current is not None and bool(np.any(np.sum((rank <= 1) & keep, axis=1) > S))
+    rank = np.where(keep, rank, 9)
+    pos = np.broadcast_to(np.arange(kid.shape[1]), kid.shape)
+    pick = np.lexsort((pos, km, rank), axis=-1)[:, :S]
+    chosen_rows = np.take_along_axis(kflat, pick, axis=1)
+    valid = np.take_along_axis(rank, pick, axis=1) < 9
+    # fewer distinct pairs than slots: repeat the first
+    chosen_rows = np.where(valid, chosen_rows, chosen_rows[:, :1])
+    v_all = np.concatenate([v for v, _ in per_interval]) if bounds[-1] else np.zeros((1, 2))
+    vecs = v_all[chosen_rows].reshape(K * S, 2).T.copy()
     return vecs, inside, overflow
