@@ -776,6 +776,55 @@ def test_a_mission_in_other_units_is_the_same_plan(name, c):
     assert run.min_clearance >= 0 and run.closest_pair >= scaled.constraints.separation * (1 - 1e-9)
 
 
+def test_rows_laid_out_knot_by_knot_are_a_loop_of_rows():
+    """NLP.knot_rows (one block, columns = knots) against the loop of eq / geq calls it replaces,
+    and the planner's traced per-knot builder against the abstraction's rows knot by knot: the
+    same row values to the bit at a random point, the same tags (family, where, slice, equality,
+    unit), for mixed equalities and inequalities with units."""
+    import casadi as ca
+
+    from groupplan.planner.nlp import NLP
+
+    def build(vectorised):
+        nlp = NLP()
+        x = nlp.var("x", 3, 4, unit=10.0)
+        block = ca.vertcat(x[0, :] - x[1, :], x[1, :] * x[2, :], ca.sqrt(x[2, :] ** 2 + 1), x[0, :] ** 3)
+        where = lambda j: ("knot", j + 1)  # noqa: E731
+        if vectorised:
+            nlp.knot_rows(block, [(1, "sym", True, 1.0, where), (2, "pos", False, 10.0, where),
+                                  (1, "cube", False, 1e3, where)])
+        else:
+            for j in range(4):
+                nlp.eq(block[0, j], "sym", where(j))
+                nlp.geq(block[1:3, j], "pos", where(j), unit=10.0)
+                nlp.geq(block[3, j], "cube", where(j), unit=1e3)
+        comp = nlp.compile(ca.sumsqr(x), {"print_level": 0, "sb": "yes"})
+        g = ca.Function("g", [comp.X], [comp.G])(np.random.default_rng(3).normal(size=12))
+        return np.asarray(g).ravel(), [(t.family, t.where, t.start, t.stop, t.equality, t.unit) for t in nlp.tags]
+
+    (g_loop, tags_loop), (g_block, tags_block) = build(False), build(True)
+    assert np.array_equal(g_loop, g_block) and tags_loop == tags_block
+
+    mission = free_space("covariance", K=12)
+    ocp = gp.GroupOCP(mission)
+    ocp.solve()
+    comp, ab = ocp._compiled, mission.abstraction
+    x = np.random.default_rng(5).normal(size=comp.X.numel())
+    p = np.random.default_rng(4).normal(size=comp.P.numel())
+    g = np.asarray(ca.Function("g", [comp.X, comp.P], [comp.G])(x, p)).ravel()
+    step = [t for t in ocp.nlp.tags if t.family == "step map"]
+    floor = float(p[ocp.nlp.params["floor"].start])
+    F0 = ocp.nlp.params["F0"].read(p)
+    det_floor = 0.5 * floor**2 / (np.linalg.det(F0) ** 2 + 1e-300)
+    Phi = ocp._decode(mission, gp.planner.ocp.Start.of(mission, mission.q0), x)[2]
+    assert len(step) == 2 * 12
+    for t in step:
+        j = t.where[1]
+        _, geqs = ab.step_rows(Phi[j], Phi[j + 1], det_floor)
+        i = [u for u in step if u.where == t.where].index(t)
+        assert g[t.start] == pytest.approx(geqs[i], rel=1e-12, abs=1e-12)
+
+
 def test_the_program_builder_reads_back_in_the_missions_units():
     """A variable with a unit and rows with units: IPOPT sees x / unit and rows / unit, and
     everything read back is in the given units. min (x - a)^2 s.t. x <= b, x in mm-sized numbers
