@@ -685,6 +685,17 @@ def test_an_infeasible_verdict_among_obstacles_is_tried_again_from_wider_routes(
     assert len(seen) == 1 and free.info["routes"] == 1 and free.status == "infeasible"
 
 
+def test_progress_reports_every_iteration_and_the_objective():
+    """The progress callback: called at IPOPT's start point and after every iteration (iterations
+    + 1 calls, numbered from 1), and the last objective times N is the plan's objective (the
+    callback reports the energy per robot in the mission's units)."""
+    mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    seen = []
+    plan = gp.plan(mission, progress=lambda i, f: seen.append((i, f)))
+    assert [i for i, _ in seen] == list(range(1, plan.iterations + 2))
+    assert seen[-1][1] * mission.n_robots == pytest.approx(plan.objective, rel=1e-12)
+
+
 def test_an_acceptable_but_not_optimal_plan_warns():
     """IPOPT stopping at its 'acceptable' level (forced here through solver.ipopt) is reported as
     status 'inaccurate' with a warning, never as optimal."""

@@ -186,7 +186,7 @@ class NLP:
         options = {"print_time": False, "ipopt": ipopt_options}
         callback = None
         if progress:
-            callback = _Progress(self.nx, self.ng, self.np, objective_unit)
+            callback = _Progress(objective_unit)
             options["iteration_callback"] = callback
         f = objective if objective_unit == 1.0 else objective / objective_unit
         solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": f, "g": G}, options)
@@ -209,9 +209,9 @@ def _progress_class():
         """IPOPT's iteration callback: counts iterations and hands (iteration, objective) to a
         reporting function (set per solve; None: silent)."""
 
-        def __init__(self, nx, ng, np_, unit):
+        def __init__(self, unit):
             ca.Callback.__init__(self)
-            self.nx, self.ng, self.np_, self.unit = nx, ng, np_, unit
+            self.unit = unit
             self.report, self.count = None, 0
             self.construct("groupplan_progress", {})
 
@@ -228,16 +228,10 @@ def _progress_class():
             return "ret"
 
         def get_sparsity_in(self, i):
-            name = ca.nlpsol_out(i)
-            if name == "f":
-                return ca.Sparsity.scalar()
-            if name in ("x", "lam_x"):
-                return ca.Sparsity.dense(self.nx)
-            if name in ("g", "lam_g"):
-                return ca.Sparsity.dense(self.ng)
-            if name == "lam_p":
-                return ca.Sparsity.dense(self.np_)
-            return ca.Sparsity(0, 0)
+            # only the objective: the inputs left empty are not handed over (with x, g and every
+            # multiplier, 10^4 of them for the parameters, a s_bend solve took ~10 ms longer,
+            # as long as without a callback at all)
+            return ca.Sparsity.scalar() if ca.nlpsol_out(i) == "f" else ca.Sparsity(0, 0)
 
         def eval(self, arg):
             self.count += 1
@@ -248,8 +242,8 @@ def _progress_class():
     return Progress
 
 
-def _Progress(nx, ng, np_, unit=1.0):
-    return _progress_class()(nx, ng, np_, unit)
+def _Progress(unit=1.0):
+    return _progress_class()(unit)
 
 
 @dataclass
