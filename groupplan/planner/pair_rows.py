@@ -28,6 +28,19 @@ def canonical(v):
     return v
 
 
+def _row_ids(keys):
+    """One integer a distinct row of ``keys`` (R, 2) int (equal rows, equal ids)."""
+    if len(keys) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    k = keys[order]
+    new = np.ones(len(k), dtype=bool)
+    new[1:] = np.any(k[1:] != k[:-1], axis=1)
+    ids = np.empty(len(k), dtype=np.int64)
+    ids[order] = np.cumsum(new) - 1
+    return ids
+
+
 def candidates(dev, Phi_k, count, floor):
     """Each interval's pairs that come closest, sorted by their exact minimum over the interval.
 
@@ -95,8 +108,7 @@ def choose(per_interval, slots, sep, scale, current=None):
     held = None if current is None else np.round(canonical(current.T) * scale).astype(np.int64)
     # one integer id per distinct key, over every interval's candidates and the held slots
     every = np.concatenate(keys + ([held] if held is not None else []))
-    _, ids = np.unique(every, axis=0, return_inverse=True)
-    ids = ids.ravel()
+    ids = _row_ids(every)
     sizes = np.array([len(k) for k in keys])
     bounds = np.concatenate([[0], np.cumsum(sizes)])
     if held is None:
@@ -123,9 +135,12 @@ def choose(per_interval, slots, sep, scale, current=None):
     kid, km, kflat = (np.take_along_axis(a, order, axis=1) for a in (kid, km, kflat))
     # the first of each pair in that order (over the flattened rows: row-major keeps it per row)
     row = np.arange(K)[:, None]
-    _, firsts = np.unique((row * (int(ids.max()) + 2) + kid + 1).ravel(), return_index=True)
+    flat_key = (row * (int(ids.max()) + 2) + kid + 1).ravel()
+    by_key = np.argsort(flat_key, kind="stable")  # equal keys keep their order: the first leads
+    starts = np.ones(flat_key.size, dtype=bool)
+    starts[1:] = flat_key[by_key[1:]] != flat_key[by_key[:-1]]
     keep = np.zeros(kid.size, dtype=bool)
-    keep[firsts] = True
+    keep[by_key[starts]] = True
     keep = keep.reshape(kid.shape) & (kid >= 0)
     was = np.any(kid[:, :, None] == slotted[:, None, :], axis=2) if held is not None else np.zeros(kid.shape, bool)
     rank = np.where(was & (km <= sep * (1 + 1e-2)), 0, np.where(km < sep, 1, np.where(was, 2, 3)))
