@@ -203,12 +203,16 @@ class ConvexPolygon:
         return ConvexPolygon(np.array(keep), name=self.name)
 
     def chebyshev(self):
-        """Centre and radius of the largest disc inside the polygon (an LP)."""
+        """Centre and radius of the largest disc inside the polygon (an LP, solved once: the
+        polygon does not change)."""
         from scipy.optimize import linprog
 
-        res = linprog(c=[0, 0, -1], A_ub=np.column_stack([self.A, np.ones(len(self.b))]), b_ub=self.b,
-                      bounds=[(None, None), (None, None), (0, None)], method="highs")
-        return res.x[:2], float(res.x[2])
+        if getattr(self, "_chebyshev", None) is None:
+            res = linprog(c=[0, 0, -1], A_ub=np.column_stack([self.A, np.ones(len(self.b))]), b_ub=self.b,
+                          bounds=[(None, None), (None, None), (0, None)], method="highs")
+            self._chebyshev = (res.x[:2].copy(), float(res.x[2]))
+        centre, radius = self._chebyshev
+        return centre.copy(), radius
 
     def intersection_centroid(self, other):
         """Centre of the largest disc in the intersection with another polygon, or None if disjoint."""

@@ -183,7 +183,9 @@ class NLP:
         P = ca.vertcat(*self._p) if self._p else ca.SX(0, 1)
         G = ca.vertcat(*self._g) if self._g else ca.SX(0, 1)
         objective_unit = float(objective_unit)
-        options = {"print_time": False, "ipopt": ipopt_options}
+        # no multipliers of the parameters: nothing reads them, and the gradient of the
+        # Lagrangian with respect to 10^4 parameters was a quarter of nlpsol's build time
+        options = {"print_time": False, "ipopt": ipopt_options, "calc_lam_p": False, "no_nlp_grad": True}
         callback = None
         if progress:
             callback = _Progress(objective_unit)

@@ -100,18 +100,23 @@ def fitting_cells(mission, start, enclosure, state, what):
     best_cell = {i: np.inf for i in range(len(cells))}
     best_obs = {o.name: np.inf for o in ws.obstacles}
     ok_cells = set()
-    for pts, lip in cands:
-        slack = 0.5 * lip * step + tol
-        bound_ex = cell_excess(pts, ws.bounds, r) if ws.cells else -np.inf
-        obs_ex = {o.name: r - convex_gap(pts, o) for o in ws.obstacles}
-        for name, v in obs_ex.items():
-            best_obs[name] = min(best_obs[name], v)
-        obstacles_ok = all(v <= slack for v in obs_ex.values()) and bound_ex <= slack
-        for i, cell in enumerate(cells):
-            ex = max(cell_excess(pts, cell, r), bound_ex)
-            best_cell[i] = min(best_cell[i], ex)
-            if ex <= slack and obstacles_ok:
-                ok_cells.add(i)
+    pts_all = np.stack([pts for pts, _ in cands])  # (candidates, points, 2)
+    slack = 0.5 * np.array([lip for _, lip in cands]) * step + tol
+
+    def excess(cell):  # every candidate's cell_excess at once
+        return np.max(pts_all @ cell.A.T - (cell.b - r), axis=(1, 2))
+
+    bound_ex = excess(ws.bounds) if ws.cells else np.full(len(cands), -np.inf)
+    obstacles_ok = bound_ex <= slack
+    for o in ws.obstacles:
+        v = np.array([r - convex_gap(pts, o) for pts, _ in cands])
+        best_obs[o.name] = float(v.min())
+        obstacles_ok &= v <= slack
+    for i, cell in enumerate(cells):
+        ex = np.maximum(excess(cell), bound_ex)
+        best_cell[i] = float(ex.min())
+        if np.any((ex <= slack) & obstacles_ok):
+            ok_cells.add(i)
     if ok_cells:
         return sorted(ok_cells)
     shape = ("formation (the robots' hull under every orientation the target moments allow)"
