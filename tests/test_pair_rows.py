@@ -125,6 +125,18 @@ def test_the_choice_of_pair_rows_is_the_reference_procedure_exactly(kind, n, S, 
     assert got[3] == want[3]
 
 
+def test_pair_rows_computed_a_few_intervals_at_a_time_are_the_same(monkeypatch):
+    """The brute-force candidates in chunks of intervals (bounded memory: K = 1000 intervals of
+    300 robots would be 1.3 GB at once): equal to the reference, bit for bit."""
+    monkeypatch.setattr(pair_rows, "CHUNK_ENTRIES", 700)  # two or three intervals a chunk
+    rng = np.random.default_rng(8)
+    dev = _start("random", 40, rng)
+    Phi = _motion(12, rng)
+    want, got = _reference(dev, Phi, 8, 0.3), _ours(dev, Phi, 8, 0.3)
+    for a, b in zip(got[:3], want[:3]):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_pair_rows_hold_each_intervals_closest_pair_and_its_exact_minimum():
     """Properties of the choice: an interval's minimum is the brute-force minimum over every pair
     (all_pairs_minimum); the pair that attains it is in the slots of both of its knots (after

@@ -19,6 +19,9 @@ from ..pairs import BRUTE_FORCE_ROBOTS, closest_pairs, interval_minimum
 
 __all__ = ["canonical", "candidates", "choose"]
 
+#: Pair-interval entries computed at once (intervals are taken in chunks of this many entries).
+CHUNK_ENTRIES = 1 << 20
+
 
 def canonical(v):
     """Pair vectors with the sign that makes them comparable (x > 0, or x = 0 and y >= 0)."""
@@ -69,15 +72,18 @@ def candidates(dev, Phi_k, count, floor):
         v = dev[i] - dev[j]
         if v.shape[0] == 0:
             return [(np.zeros((0, 2)), np.zeros(0)) for _ in range(K)], minimum
-        proj = np.stack([v @ P.T for P in Phi_k])  # (K + 1, P, 2)
-        m = interval_minimum(proj[:-1].reshape(-1, 2), proj[1:].reshape(-1, 2))[0].reshape(K, -1)
-        order = np.argsort(m, axis=1)
-        keep = np.maximum(4 * count, np.sum(m <= floor, axis=1))
         vc = canonical(v)
-        minimum[:] = m.min(axis=1)
-        for k in range(K):
-            o = order[k, :keep[k]]
-            per_interval.append((vc[o], m[k, o]))
+        chunk = max(1, CHUNK_ENTRIES // v.shape[0])  # intervals at a time: bounded memory
+        for a in range(0, K, chunk):
+            b = min(K, a + chunk)
+            proj = np.stack([v @ P.T for P in Phi_k[a:b + 1]])  # (b - a + 1, P, 2)
+            m = interval_minimum(proj[:-1].reshape(-1, 2), proj[1:].reshape(-1, 2))[0].reshape(b - a, -1)
+            order = np.argsort(m, axis=1)
+            keep = np.maximum(4 * count, np.sum(m <= floor, axis=1))
+            minimum[a:b] = m.min(axis=1)
+            for k in range(b - a):
+                o = order[k, :keep[k]]
+                per_interval.append((vc[o], m[k, o]))
         return per_interval, minimum
     for k in range(K):
         pairs, m, _, bound = closest_pairs(dev, Phi_k[k], Phi_k[k + 1], count=count, floor=floor)
@@ -142,7 +148,10 @@ def choose(per_interval, slots, sep, scale, current=None):
     keep = np.zeros(kid.size, dtype=bool)
     keep[by_key[starts]] = True
     keep = keep.reshape(kid.shape) & (kid >= 0)
-    was = np.any(kid[:, :, None] == slotted[:, None, :], axis=2) if held is not None else np.zeros(kid.shape, bool)
+    # held at this knot: (knot, id) looked up among the held ones (one sorted search, not a
+    # knots x candidates x slots comparison)
+    held_keys = (row * (int(ids.max()) + 2) + slotted + 1)[slotted >= 0]
+    was = np.isin(flat_key, held_keys).reshape(kid.shape) & (kid >= 0)
     rank = np.where(was & (km <= sep * (1 + 1e-2)), 0, np.where(km < sep, 1, np.where(was, 2, 3)))
     overflow = current is not None and bool(np.any(np.sum((rank <= 1) & keep, axis=1) > S))
     rank = np.where(keep, rank, 9)
