@@ -61,7 +61,10 @@ class Plan:
     build_time, solve_time : float
         Seconds to build the program (0 when it was reused) and for IPOPT.
     info : dict
-        Solves, separation rounds, IPOPT iterations, whether the program was rebuilt, ...
+        ``solves`` (IPOPT solves in the last attempt's rounds), ``separation_rounds``,
+        ``routes`` (warm-start routes tried among obstacles: 1, or more after an infeasible
+        verdict), ``rebuilt`` / ``builds``, ``pair_slots``, ``line_slots``, ``hull_vertices``,
+        ``hull_exact``, and ``failure`` (which check failed, where) when there is no plan.
     """
 
     def __init__(self, *, times, mu, Phi, Sigma0, abstraction, n_robots, energy, status, ipopt_status="",
