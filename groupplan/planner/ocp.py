@@ -325,9 +325,8 @@ class GroupOCP:
         (:data:`ROUTE_WIDENING`); the first that plans is the result. Iterations and solve time
         add up over the attempts; ``info["routes"]`` counts them."""
         routed = bool(self.obstacles) and not mission.workspace.cells
-        refused = result.status == "infeasible" or (result.status == "failed" and "failure" in result.info)
         result.info["routes"] = 1
-        if not (routed and refused):
+        if not (routed and _refused(result)):
             return result
         tried, iterations, solve_time = [mu_w], result.iterations, result.solve_time
         for factor in ROUTE_WIDENING:
@@ -337,7 +336,7 @@ class GroupOCP:
             tried.append(alt_w)
             alt = self._solve_rounds(mission, st, cell_of, alt_w, "geodesic", False)
             iterations, solve_time = iterations + alt.iterations, solve_time + alt.solve_time
-            if alt.success or not (alt.status == "infeasible" or "failure" in alt.info):
+            if alt.success or not _refused(alt):
                 result = alt
                 break
         result.iterations, result.solve_time = iterations, solve_time
@@ -879,6 +878,11 @@ class _Check:
     certified: float = None
     sep_ok: bool = True
     ok: bool = True
+
+
+def _refused(plan):
+    """IPOPT's local verdict of infeasibility, or converged rounds whose checks did not settle."""
+    return plan.status == "infeasible" or (plan.status == "failed" and "failure" in plan.info)
 
 
 def length_unit(extent):
