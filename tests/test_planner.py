@@ -857,3 +857,59 @@ def test_the_program_builder_reads_back_in_the_missions_units():
     slack, _ = comp.families(sol.g)["cap"]
     assert abs(slack[0]) < 1e-10 and abs(slack[0] - (b - nlp.blocks["x"].read(sol.x)[0, 0])) < 1e-15
     assert nlp.blocks["x"].flat(np.array([[5e-3]]))[0] == pytest.approx(5.0)
+
+
+def test_a_cold_solver_shares_the_program_and_takes_its_own_options():
+    """``cold_options`` build a second IPOPT solver on the same derivative functions: asked to be
+    cold, a solve runs with those options (here an iteration limit of 0: IPOPT stops at the start
+    point), otherwise with the first ones; both solve the same program (the same optimum of
+    min (x - 1)^2 + (y - 2)^2 s.t. x + y <= 1: (0, 1), to IPOPT's tolerance)."""
+    from groupplan.planner.nlp import NLP
+
+    nlp = NLP()
+    x, y = nlp.var("x", 1), nlp.var("y", 1)
+    nlp.geq(1 - x - y, "cap", ("cap", 0))
+    comp = nlp.compile((x - 1) ** 2 + (y - 2) ** 2, {"print_level": 0, "sb": "yes", "tol": 1e-10},
+                       cold_options={"max_iter": 0})
+    x0 = comp.initial({"x": 0.3, "y": 0.2})
+    warm, cold = comp.solve(x0, []), comp.solve(x0, [], cold=True)
+    assert warm.status == "optimal" and np.allclose(warm.x, [0.0, 1.0], atol=1e-8)
+    assert cold.status == "iteration_limit" and cold.iterations == 0
+    # the cold solver's derivatives are the first solver's own objects (hash: CasADi's pointer),
+    # handed over, not built again as a separately compiled program's are
+    other = nlp.compile((x - 1) ** 2 + (y - 2) ** 2, {"print_level": 0, "sb": "yes"})
+    for name in ("nlp_jac_g", "nlp_hess_l", "nlp_grad_f"):
+        assert hash(comp.cold_solver.get_function(name)) == hash(comp.solver.get_function(name))
+        assert hash(other.solver.get_function(name)) != hash(comp.solver.get_function(name))
+    plain = NLP()
+    plain.var("x", 1)
+    assert plain.compile(plain.blocks["x"].sym ** 2, {"print_level": 0, "sb": "yes"}).cold_solver is None
+
+
+def test_ipopt_begins_cold_only_without_multipliers(monkeypatch):
+    """Which solver takes each round (ocp.MU_INIT): the first round of a first plan and of a warm
+    start from a Plan (no multipliers) is cold; every round that starts from a solution with its
+    multipliers (a re-solve, the rounds after the first) is warm. A mu_init of the caller's is
+    IPOPT's in every solve (no cold solver)."""
+    from groupplan.planner import nlp as nlp_module
+
+    seen = []
+    solve = nlp_module.Compiled.solve
+
+    def spy(self, *args, cold=False, **kwargs):
+        seen.append((cold, kwargs.get("lam_g0") is not None))
+        return solve(self, *args, cold=cold, **kwargs)
+
+    monkeypatch.setattr(nlp_module.Compiled, "solve", spy)
+    mission = gp.load_problem(PROBLEMS / "gather_spread.toml")
+    ocp = gp.GroupOCP(mission)
+    first = ocp.solve()
+    q = mission.q0 + np.random.default_rng(3).normal(scale=0.01, size=mission.q0.shape)
+    ocp.solve(start=q)
+    ocp.solve(warm_start=first)
+    assert len(seen) >= 3 and all(cold != multipliers for cold, multipliers in seen)
+    assert seen[0] == (True, False) and (False, True) in seen
+    own = mission.replace(solver=mission.solver.replace(ipopt={"mu_init": 1e-4}))
+    ocp = gp.GroupOCP(own)
+    ocp.solve()
+    assert ocp._compiled.cold_solver is None

@@ -173,10 +173,12 @@ class NLP:
             u[tag.start:tag.stop] = tag.unit
         return u
 
-    def compile(self, objective, ipopt_options, *, progress=False, objective_unit=1.0):
+    def compile(self, objective, ipopt_options, *, progress=False, objective_unit=1.0, cold_options=None):
         """Build the IPOPT solver once; returns a :class:`Compiled`. With ``progress`` an
         iteration callback is attached, whose reporting function can be set per solve. IPOPT
-        sees ``objective / objective_unit``."""
+        sees ``objective / objective_unit``. With ``cold_options`` (IPOPT options on top of
+        ``ipopt_options``) a second solver, on the same derivative functions (a few ms, no
+        second build), takes the solves asked to be cold (:meth:`Compiled.solve`)."""
         ca = self.ca
         t0 = time.perf_counter()
         X = ca.vertcat(*self._x)
@@ -191,7 +193,14 @@ class NLP:
             callback = _Progress(objective_unit)
             options["iteration_callback"] = callback
         f = objective if objective_unit == 1.0 else objective / objective_unit
-        solver = ca.nlpsol("groupplan", "ipopt", {"x": X, "p": P, "f": f, "g": G}, options)
+        problem = {"x": X, "p": P, "f": f, "g": G}
+        solver = ca.nlpsol("groupplan", "ipopt", problem, options)
+        cold = None
+        if cold_options:
+            shared = {name: solver.get_function(f"nlp_{name}") for name in ("grad_f", "jac_g")}
+            shared["hess_lag"] = solver.get_function("nlp_hess_l")
+            cold = ca.nlpsol("groupplan_cold", "ipopt", problem,
+                             {**options, **shared, "ipopt": {**ipopt_options, **cold_options}})
         lbg = np.zeros(self.ng)
         ubg = np.full(self.ng, np.inf)
         for tag in self.tags:
@@ -201,7 +210,7 @@ class NLP:
                         lbx=np.concatenate(self.lbx) if self.lbx else np.zeros(0),
                         ubx=np.concatenate(self.ubx) if self.ubx else np.zeros(0),
                         build_time=time.perf_counter() - t0, callback=callback, objective_unit=objective_unit,
-                        row_units=self.row_units())
+                        row_units=self.row_units(), cold_solver=cold)
 
 
 def _progress_class():
@@ -279,6 +288,7 @@ class Compiled:
     callback: object = None
     objective_unit: float = 1.0
     row_units: np.ndarray = None
+    cold_solver: object = None
 
     def pack_params(self, values):
         """Flat parameter vector from ``{name: value}`` (every block required)."""
@@ -298,9 +308,10 @@ class Compiled:
             x0[block.start:block.stop] = block.flat(value)
         return np.clip(x0, self.lbx, self.ubx)
 
-    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, progress=None):
+    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, progress=None, cold=False):
         """Solve from x0 with parameters p (and multipliers, for a warm start); ``progress`` is
-        called as ``progress(iteration, objective)`` if the program was compiled with progress."""
+        called as ``progress(iteration, objective)`` if the program was compiled with progress.
+        With ``cold`` the solver of the ``cold_options`` (if compiled with them) solves."""
         if self.callback is not None:
             self.callback.report, self.callback.count = progress, 0
         args = dict(x0=x0, p=p, lbg=self.lbg, ubg=self.ubg, lbx=self.lbx, ubx=self.ubx)
@@ -308,10 +319,11 @@ class Compiled:
             args["lam_g0"] = lam_g0
         if lam_x0 is not None:
             args["lam_x0"] = lam_x0
+        solver = self.cold_solver if cold and self.cold_solver is not None else self.solver
         t0 = time.perf_counter()
-        res = self.solver(**args)
+        res = solver(**args)
         solve_time = time.perf_counter() - t0
-        stats = self.solver.stats()
+        stats = solver.stats()
         ipopt_status = stats.get("return_status", "unknown")
         g = np.asarray(res["g"]).ravel()
         # x and the multipliers as IPOPT sees them (read x through the blocks); rows and the

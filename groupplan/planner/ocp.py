@@ -63,6 +63,15 @@ ROUNDS = 8
 #: A certified closest pair this far (relative) under the separation after the last round is an
 #: ``inaccurate`` plan (a warning); further under, no plan.
 SEPARATION_SLACK = 1e-6
+#: IPOPT's barrier parameter to begin with: small from a point with multipliers (a re-solve from
+#: the last solution, the rounds after the first), as the point is nearly optimal; larger from a
+#: warm start without multipliers (a first plan, a given Plan), or IPOPT crawls along the bounds
+#: in steps of a few % of Newton's. Measured on obstacle_field's first round: 107 iterations at
+#: 1e-5, 60 at 1e-4, 32 at 1e-3, 34 at 1e-2; on 20 variants of it (examples/
+#: obstacle_field_variants.py) planning took 134 s in all against 173 s at 1e-5, 17 of the 20
+#: plans the same and 3 within 0.3 % (two lower). Every round at 1e-3 was worse: the rounds
+#: settled differently and three variants outgrew their pair slots (rebuilt twice).
+MU_INIT = {"warm": 1e-5, "cold": 1e-3}
 #: Estimated constraint rows above which a mission is refused before building (a documented limit).
 MAX_ROWS = 250_000
 #: Among obstacles (no corridor cells), a plan IPOPT declares infeasible is tried again from warm
@@ -374,14 +383,20 @@ class GroupOCP:
         self.enclosure.finish(nlp)
         objective = self._cost(mission)
         loud = mission.solver.verbose if verbose is None else verbose
-        # IPOPT starts from the given point and multipliers with a small barrier parameter: the
-        # geodesic warm start is close to the optimum and a re-solve starts at the last one
+        # IPOPT starts from the given point and multipliers (:data:`MU_INIT`: two solvers on one
+        # set of derivatives). The rows are of order one by their units, so MUMPS's own scaling
+        # of every factorization (a weighted matching, row and column scales) buys nothing and
+        # costs a quarter of each: measured on obstacle_field, 248 iterations with it and
+        # without, 3.8 -> 2.9 s; the same plans on every shipped mission and 20 variants of
+        # obstacle_field, one variant's first round 465 -> 546 iterations)
         options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,
                    "constr_viol_tol": 0.1 * self.safety / self.unit, "print_level": 5 if loud else 0, "sb": "yes",
-                   "warm_start_init_point": "yes", "mu_init": 1e-5, **mission.solver.ipopt}
+                   "warm_start_init_point": "yes", "mu_init": MU_INIT["warm"], "mumps_permuting_scaling": 0,
+                   "mumps_scaling": 0, **mission.solver.ipopt}
+        cold = {} if "mu_init" in mission.solver.ipopt else {"mu_init": MU_INIT["cold"]}
         self._viol_tol = float(options["constr_viol_tol"]) * self.unit  # in the mission's units
         self._band = 100 * self._viol_tol  # a held vertex this close to its row binds
-        self._compiled = nlp.compile(objective, options, progress=True,
+        self._compiled = nlp.compile(objective, options, progress=True, cold_options=cold,
                                      objective_unit=1.0 if mission.cost == "time" else self.unit**2)
         self.builds += 1
 
@@ -633,7 +648,7 @@ class GroupOCP:
         params, x0, lam = self._start(mission, st, mu_w, warm_start, rebuilt)
         solve_time, rounds, iterations, streaks = 0.0, 0, 0, [0, 0]
         while True:
-            sol = self._compiled.solve(x0, self._packed(params), progress=self._progress, **lam)
+            sol = self._compiled.solve(x0, self._packed(params), progress=self._progress, cold=not lam, **lam)
             solve_time += sol.solve_time
             iterations += sol.iterations
             rounds += 1
