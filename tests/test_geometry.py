@@ -714,3 +714,52 @@ def test_free_cells_without_corridor_is_bounds():
     ws = Workspace(bounds=[[0, 10], [0, 8]])
     assert len(ws.free_cells) == 1
     assert ws.free_cells[0].same_shape(box(0, 10, 0, 8))
+
+
+# ----------------------------------------------------------------------------- the planner's gaps
+def _qp_distance(verts, obstacle):
+    """Distance between conv(verts) and an obstacle as a convex program (cvxpy + Clarabel):
+    min |x - y| over x a convex combination of verts, y in the obstacle (a convex combination
+    of its vertices, or within its radius of a disc's centre)."""
+    import cvxpy as cp
+
+    lam = cp.Variable(len(verts), nonneg=True)
+    if isinstance(obstacle, Disc):
+        y = cp.Variable(2)
+        cons = [cp.norm(y - obstacle.centre) <= obstacle.radius]
+    else:
+        nu = cp.Variable(len(obstacle.vertices), nonneg=True)
+        y, cons = obstacle.vertices.T @ nu, [cp.sum(nu) == 1]
+    prob = cp.Problem(cp.Minimize(cp.norm(verts.T @ lam - y)), cons + [cp.sum(lam) == 1])
+    prob.solve(solver=cp.CLARABEL)
+    return prob.value
+
+
+def test_the_planners_gap_to_an_obstacle_is_the_convex_distance():
+    """precheck.convex_gaps (batched over polygons: the start and target formations under 180
+    orientations) against the distance as a convex program: equal to 1e-6 (Clarabel's accuracy
+    on unit-sized sets) where the sets are apart, <= 1e-6 where the program says they meet;
+    a batch is its members one by one, bitwise (segments and repeated vertices included)."""
+    from groupplan.planner.precheck import convex_gap, convex_gaps
+
+    rng = np.random.default_rng(12)
+    apart = meet = 0
+    for t in range(60):
+        verts = random_convex(rng, centre=rng.uniform(-3, 3, 2))
+        obstacle = (Disc(rng.uniform(-3, 3, 2), rng.uniform(0.2, 1.5), name="d") if t % 2 else
+                    ConvexPolygon(random_convex(rng, centre=rng.uniform(-3, 3, 2)), name="p"))
+        gap, exact = convex_gap(verts, obstacle), _qp_distance(verts, obstacle)
+        if exact > 1e-6:
+            apart += 1
+            assert gap == pytest.approx(exact, abs=1e-6)
+        else:
+            meet += 1
+            assert gap <= 1e-6
+    assert apart >= 15 and meet >= 15  # both branches seen
+    polys = np.stack([random_convex(rng, n=6, centre=rng.uniform(-3, 3, 2)) for _ in range(40)])
+    polys[3, 5] = polys[3, 4]  # a repeated vertex: an edge without a normal
+    for obstacle in (Disc([0.5, 0.0], 1.0, name="d"), ConvexPolygon(random_convex(rng, n=5), name="p")):
+        batch = convex_gaps(polys, obstacle)
+        assert np.array_equal(batch, [convex_gap(p, obstacle) for p in polys])
+        seg = polys[:, :2]
+        assert np.array_equal(convex_gaps(seg, obstacle), [convex_gap(p, obstacle) for p in seg])

@@ -24,44 +24,65 @@ __all__ = ["start_cell", "check_pairs", "check_states", "fitting_cells", "ANGLES
 ANGLES = 180
 
 
-def _edge_distance(points, poly):
-    """Smallest distance from points (m, 2) to the edges of a polygon given by vertices (n, 2)
-    (every point against every edge in one pass)."""
-    a = np.asarray(poly, float)
-    w = np.roll(a, -1, axis=0) - a
-    rel = np.asarray(points, float)[:, None, :] - a[None]
-    ww = np.einsum("ij,ij->i", w, w)
-    s = np.clip(np.einsum("mnj,nj->mn", rel, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0) * (ww > 0)
-    d = rel - s[..., None] * w
-    return float(np.sqrt(np.einsum("mnj,mnj->mn", d, d).min()))
+def _edge_distances(points, polys):
+    """Smallest distance from points (C, m, 2) to the edges of polygons (C, n, 2), for each of
+    the C pairs (every point against every edge in one pass)."""
+    w = np.roll(polys, -1, axis=1) - polys  # (C, n, 2)
+    rel = points[:, :, None, :] - polys[:, None]  # (C, m, n, 2)
+    ww = np.einsum("cnj,cnj->cn", w, w)[:, None]
+    s = np.clip(np.einsum("cmnj,cnj->cmn", rel, w) / np.where(ww > 0, ww, 1.0), 0.0, 1.0) * (ww > 0)
+    d = rel - s[..., None] * w[:, None]
+    return np.sqrt(np.einsum("cmnj,cmnj->cmn", d, d).min(axis=(1, 2)))
 
 
-def _normals(poly):
-    e = np.roll(poly, -1, axis=0) - poly
-    n = np.column_stack([e[:, 1], -e[:, 0]])
-    length = np.linalg.norm(n, axis=1)
-    return n[length > 0] / length[length > 0, None]
+def _normals(polys):
+    """Unit outward normals of the edges of polygons (C, n, 2) (counter-clockwise), and which
+    edges have one (a repeated vertex has none)."""
+    e = np.roll(polys, -1, axis=1) - polys
+    n = np.stack([e[..., 1], -e[..., 0]], axis=-1)
+    length = np.linalg.norm(n, axis=-1)
+    real = length > 0
+    return n / np.where(real, length, 1.0)[..., None], real
+
+
+def convex_gaps(polys, obstacle):
+    """Euclidean distance between each convex polygon (or segment) of ``polys`` (C, n, 2), its
+    vertices in counter-clockwise order, and an obstacle (C,); <= 0 where they meet."""
+    from ..geometry import Disc
+
+    polys = np.asarray(polys, dtype=float)
+    if isinstance(obstacle, Disc):
+        c = obstacle.centre[None, None]
+        out = _edge_distances(np.broadcast_to(c, (len(polys), 1, 2)), polys) - obstacle.radius
+        if polys.shape[1] >= 3:
+            n, real = _normals(polys)
+            inside = np.all(~real | (np.einsum("cnj,cj->cn", n, c[:, 0].repeat(len(polys), 0))
+                                     <= np.einsum("cnj,cmj->cnm", n, polys).max(axis=2)), axis=1)
+            out = np.where(inside, -obstacle.radius, out)  # the centre inside the polygon
+        return out
+    other = obstacle.vertices
+    n, real = _normals(polys)
+    own = np.einsum("cnj,cmj->cnm", n, polys).max(axis=2)  # (C, n): the polygon along its normals
+    far = n @ other.T  # (C, n, k)
+    gaps = [np.where(real, far.min(axis=2) - own, -np.inf).max(axis=1),  # the polygon's axes
+            (other @ obstacle.A.T).min(axis=0)[None] - np.einsum("aj,cmj->cam", obstacle.A, polys).max(axis=2)]
+    back = [np.where(real, np.einsum("cnj,cmj->cnm", n, polys).min(axis=2) - far.max(axis=2), -np.inf).max(axis=1),
+            np.einsum("aj,cmj->cam", obstacle.A, polys).min(axis=2) - (other @ obstacle.A.T).max(axis=0)[None]]
+    sat = np.maximum.reduce([gaps[0], gaps[1].max(axis=1), back[0], back[1].max(axis=1)])
+    apart = sat > 0  # a separating axis (exact for convex polygons): the edge-to-vertex distance
+    if not apart.any():
+        return sat
+    others = np.broadcast_to(other, (int(apart.sum()),) + other.shape)
+    dist = np.minimum(_edge_distances(polys[apart], others), _edge_distances(others, polys[apart]))
+    out = sat.copy()
+    out[apart] = dist
+    return out
 
 
 def convex_gap(verts, obstacle):
-    """Euclidean distance between the convex polygon (or segment) ``verts`` and an obstacle;
-    <= 0 when they meet."""
-    from ..geometry import Disc
-
-    if isinstance(obstacle, Disc):
-        c = obstacle.centre[None]
-        if len(verts) >= 3:
-            n = _normals(verts)
-            if np.all(n @ c.T <= np.max(n @ verts.T, axis=1)[:, None] + 0.0):
-                return -obstacle.radius  # centre inside the formation's hull
-        return _edge_distance(c, verts) - obstacle.radius
-    other = obstacle.vertices
-    axes = np.vstack([_normals(verts), obstacle.A])
-    gap = np.max(np.min(axes @ other.T, axis=1) - np.max(axes @ verts.T, axis=1))
-    gap2 = np.max(np.min(axes @ verts.T, axis=1) - np.max(axes @ other.T, axis=1))
-    if max(gap, gap2) <= 0:  # no separating axis: they meet (exact for convex polygons)
-        return float(max(gap, gap2))
-    return min(_edge_distance(verts, other), _edge_distance(other, verts))
+    """Euclidean distance between the convex polygon (or segment) ``verts`` (counter-clockwise)
+    and an obstacle; <= 0 when they meet."""
+    return float(convex_gaps(np.asarray(verts, dtype=float)[None], obstacle)[0])
 
 
 def cell_excess(verts, cell, margin):
@@ -109,7 +130,7 @@ def fitting_cells(mission, start, enclosure, state, what):
     bound_ex = excess(ws.bounds) if ws.cells else np.full(len(cands), -np.inf)
     obstacles_ok = bound_ex <= slack
     for o in ws.obstacles:
-        v = np.array([r - convex_gap(pts, o) for pts, _ in cands])
+        v = r - convex_gaps(pts_all, o)
         best_obs[o.name] = float(v.min())
         obstacles_ok &= v <= slack
     for i, cell in enumerate(cells):
