@@ -70,7 +70,7 @@ SEPARATION_SLACK = 1e-6
 #: 1e-5, 60 at 1e-4, 32 at 1e-3, 34 at 1e-2; on 20 variants of it (examples/
 #: obstacle_field_variants.py) planning took 134 s in all against 173 s at 1e-5, 17 of the 20
 #: plans the same and 3 within 0.3 % (two lower). Every round at 1e-3 was worse: the rounds
-#: settled differently and three variants outgrew their pair slots (rebuilt twice).
+#: settled differently and the three variants tried outgrew their pair slots (rebuilt once or twice).
 MU_INIT = {"warm": 1e-5, "cold": 1e-3}
 #: Estimated constraint rows above which a mission is refused before building (a documented limit).
 MAX_ROWS = 250_000
