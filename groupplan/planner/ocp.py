@@ -386,7 +386,7 @@ class GroupOCP:
         # IPOPT starts from the given point and multipliers (:data:`MU_INIT`: two solvers on one
         # set of derivatives). The rows are of order one by their units, so MUMPS's own scaling
         # of every factorization (a weighted matching, row and column scales) buys nothing and
-        # costs a quarter of each: measured on obstacle_field, 248 iterations with it and
+        # costs a quarter of each (measured on obstacle_field: 248 iterations with it and
         # without, 3.8 -> 2.9 s; the same plans on every shipped mission and 20 variants of
         # obstacle_field, one variant's first round 465 -> 546 iterations)
         options = {"max_iter": mission.solver.max_iter, "tol": mission.solver.tol,

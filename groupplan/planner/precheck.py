@@ -56,8 +56,7 @@ def convex_gaps(polys, obstacle):
         out = _edge_distances(np.broadcast_to(c, (len(polys), 1, 2)), polys) - obstacle.radius
         if polys.shape[1] >= 3:
             n, real = _normals(polys)
-            inside = np.all(~real | (np.einsum("cnj,cj->cn", n, c[:, 0].repeat(len(polys), 0))
-                                     <= np.einsum("cnj,cmj->cnm", n, polys).max(axis=2)), axis=1)
+            inside = np.all(~real | (n @ obstacle.centre <= np.einsum("cnj,cmj->cnm", n, polys).max(axis=2)), axis=1)
             out = np.where(inside, -obstacle.radius, out)  # the centre inside the polygon
         return out
     other = obstacle.vertices
