@@ -45,3 +45,14 @@ def cli(capsys):
         return code, out, err
 
     return run
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject's addopts): one worker per CPU this process may run on, which on a
+    shared or containerised machine can be fewer than ``os.cpu_count()`` reports."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
