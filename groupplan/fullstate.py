@@ -196,12 +196,16 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     sep = mission.constraints.separation
     best, t_total = None, 0.0
     pairs = _close_pairs(knots, sep, 2.0) if constrained and sep is not None else []
-    L = length_unit(mission.workspace.extent)  # the planner's unit of length (IPOPT's tolerances are absolute)
+    # IPOPT's tolerances are absolute: the objective in the energy's own unit (length^2 / time,
+    # the planner's unit of length and the horizon), so that a mission and its time-scaled copy
+    # are the same program (by length alone, T = 0.2 gave an objective 10x paper_tunnel's and
+    # IPOPT stopped at "search direction too small" short of tol)
+    L = length_unit(mission.workspace.extent)
     for rnd in range(max(1, rounds)):
         schedule = _cell_schedule(mission, knots)
         nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained, L)
         comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000},
-                           objective_unit=L**2)
+                           objective_unit=L**2 / T)
         init = _initial(nlp, mission, knots, pairs)
         sol = comp.solve(comp.initial(init), np.zeros(0))
         t_total += sol.solve_time

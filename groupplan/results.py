@@ -77,7 +77,9 @@ def write_atomic(path, write):
 
 
 def write_json(path, data):
-    text = json.dumps(data, indent=1, allow_nan=False, default=_default).encode()
+    """``data`` as JSON at ``path`` (atomically); non-finite floats are written as null (JSON has
+    no NaN), so a check that measured NaN is still reported."""
+    text = json.dumps(_finite(data), indent=1, allow_nan=False, default=_default).encode()
     return write_atomic(path, lambda fh: fh.write(text))
 
 
@@ -142,7 +144,7 @@ def check_plan_document(data, source):
 def write_plan(plan, mission, out):
     """plan.json: the plan, and the mission by content."""
     data = {**plan.to_dict(), "mission": mission.to_dict()}
-    return write_json(pathlib.Path(out) / "plan.json", _finite(data))
+    return write_json(pathlib.Path(out) / "plan.json", data)
 
 
 def read_plan(path):
@@ -175,7 +177,7 @@ def read_plan(path):
 
 def write_summary(out, summary):
     """summary.json, written last: the run's figures and the list of its files."""
-    return write_json(pathlib.Path(out) / "summary.json", _finite({"format": SUMMARY_FORMAT, **summary}))
+    return write_json(pathlib.Path(out) / "summary.json", {"format": SUMMARY_FORMAT, **summary})
 
 
 def read_summary(folder):

@@ -142,3 +142,22 @@ def test_full_state_reference_is_per_robot_and_exact_between_knots():
     check = report["full_state_constrained"]
     assert check.passed and check.value > 1.0
     assert "a lower bound of the true price" in check.detail
+
+
+@pytest.mark.parametrize("T", [0.2, 0.002])
+def test_the_full_state_reference_scales_with_the_horizon(T):
+    """Time scaling: q(t) -> q(t T0 / T) maps every feasible motion of horizon T0 to one of
+    horizon T with the same geometry (paper_tunnel has no speed limit) and energy x T0 / T, so
+    the full-state optimum's energy times T is the same at every horizon; relative 1e-9 (IPOPT's
+    tolerance 1e-12 on an objective of order one in the energy's unit). The reference used to
+    stop early ("search direction too small", the check's ratio NaN) at T = 0.2, because its
+    objective was scaled by length only."""
+    base = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    short = base.replace(T=T)
+    plan = gp.plan(base)
+    ref = gp.full_state_optimum(base, plan.K, constrained=True, warm_start=plan.knot_positions())
+    got = gp.full_state_optimum(short, plan.K, constrained=True, warm_start=plan.knot_positions())
+    assert ref["success"] and got["success"], (ref["status"], got["status"])
+    assert got["energy"] * T == pytest.approx(ref["energy"] * base.T, rel=1e-9)
+    check = gp.verify(short, gp.plan(short), full_state=True)["full_state_constrained"]
+    assert np.isfinite(check.value) and check.passed, check.detail
