@@ -10,6 +10,8 @@ from .errors import InputError
 #: Largest magnitude accepted for any number that describes a mission (lengths, times, gains).
 #: Far beyond any real workspace, far below where squares and products overflow float64.
 MAX_MAGNITUDE = 1e9
+#: Feedback gains (per second) are at most this (a mission file's and the command line's alike).
+MAX_GAIN = 1e6
 
 
 def check_choice(value, choices, name):

@@ -10,7 +10,7 @@ are references too.
 
 import numpy as np
 
-from ._validate import as_vector
+from ._validate import MAX_GAIN, as_vector
 from .abstraction import as_abstraction
 from .errors import InputError
 
@@ -36,17 +36,21 @@ class Gains:
         if K.ndim == 0:
             K = float(K) * np.eye(d)
         if K.shape != (d, d) or not np.isfinite(K).all():
-            raise InputError(f"K_mu must be a positive number or a finite ({d}, {d}) matrix; got shape {K.shape}")
+            raise InputError(f"K_mu must be a finite positive number or a finite ({d}, {d}) matrix; got "
+                             f"{np.asarray(K_mu).tolist()}")
         if not np.allclose(K, K.T, rtol=0, atol=1e-12 * max(1.0, np.abs(K).max())):
             raise InputError(f"K_mu must be symmetric; got {K.tolist()}")
         lam = np.linalg.eigvalsh(K)
         if not lam[0] > 0:
             raise InputError(f"K_mu must be positive definite; got eigenvalues {lam.tolist()}")
+        if lam[-1] > MAX_GAIN:
+            raise InputError(f"K_mu must have magnitude <= {MAX_GAIN:g} (as a mission file's gains); got "
+                             f"eigenvalues up to {lam[-1]:g}")
         m = ab.size - d
         ks = np.asarray(k_sigma, dtype=float)
         ks = np.full(m, float(ks)) if ks.ndim == 0 else ks
-        if ks.shape != (m,) or not (np.isfinite(ks).all() and (ks > 0).all()):
-            raise InputError(f"k_sigma must be a positive number or {m} positive numbers; got "
+        if ks.shape != (m,) or not (np.isfinite(ks).all() and (ks > 0).all() and (ks <= MAX_GAIN).all()):
+            raise InputError(f"k_sigma must be a positive number <= {MAX_GAIN:g} or {m} of them; got "
                              f"{np.asarray(k_sigma).tolist()}")
         self.K_mu, self.k_sigma, self.abstraction = K, ks, ab
         self.matrix = np.zeros((ab.size, ab.size))

@@ -181,6 +181,21 @@ def _track(mission, plan, args, rep):
     return run
 
 
+def _check_tracking_args(args, mission):
+    """The tracking flags, checked before anything is planned (the same limits as the mission
+    file's settings; :func:`groupplan.track` checks them again against the plan)."""
+    from .mission import check_run_budget
+
+    _gains(args, mission)
+    _faults(args, mission.n_robots)
+    for name in ("control_period", "dt"):
+        value = getattr(args, name, None)
+        if value is not None and not value > 0:
+            raise InputError(f"--{name.replace('_', '-')} must be a positive number of seconds; got {value}")
+    T = mission.T if mission.T is not None else mission.T_bounds[1]
+    check_run_budget(T, mission.n_robots, args.control_period, args.dt)
+
+
 def _plan_summary(plan):
     d = plan.to_dict()
     out = {k: d[k] for k in ("status", "energy", "T", "build_time", "solve_time", "iterations", "margins", "bound")}
@@ -245,6 +260,8 @@ def cmd_plan(args, rep):
     from .results import prepare_folder, write_plan
 
     mission = load_problem(args.problem)
+    if not args.no_track:
+        _check_tracking_args(args, mission)
     out = prepare_folder(args.out)
     rep.say(f"planning {mission.name}: {mission.n_robots} robots, {mission.abstraction.name} abstraction, "
             f"K = {args.intervals or mission.solver.intervals}")
@@ -333,6 +350,7 @@ def cmd_track(args, rep):
         raise InputError(f"{', '.join(only)}: only with --replan SECONDS (re-planning under faults)")
     if not args.plan:
         raise InputError("track needs --plan DIR (a saved plan), or --replan SECONDS to plan and re-plan as it goes")
+    _check_tracking_args(args, mission)
     plan, _ = _saved_plan(args, mission)
     out = prepare_folder(args.out)
     run = _track(mission, plan, args, rep)
@@ -549,7 +567,7 @@ def main(argv=None):
     except (SolverError, SimulationError, np.linalg.LinAlgError) as exc:
         print(f"groupplan: no plan: {exc}" if isinstance(exc, SolverError) else f"groupplan: {exc}", file=sys.stderr)
         return EXIT_NO_PLAN if isinstance(exc, SolverError) else EXIT_BROKEN
-    except (GroupPlanError, ValueError) as exc:
+    except GroupPlanError as exc:  # bad input is named as such (InputError); any other ValueError is a bug
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:

@@ -16,7 +16,7 @@ speeds).
 
 import numpy as np
 
-from ._validate import MAX_MAGNITUDE, as_array, as_positions, as_real, as_whole, check_choice
+from ._validate import MAX_GAIN, MAX_MAGNITUDE, as_array, as_positions, as_real, as_whole, check_choice
 from .abstraction import as_abstraction
 from .errors import DegenerateConfigurationError, InputError
 from .geometry import ConvexPolygon, Workspace
@@ -288,8 +288,8 @@ class TrackingOptions(_Frozen):
         pos = dict(low=0.0, low_open=True, allow_none=True)
         self.control_period = as_real(control_period, "tracking.control_period", key="tracking.control_period", **pos)
         self.dt = as_real(dt, "tracking.dt", key="tracking.dt", **pos)
-        self.K_mu = as_real(K_mu, "tracking.K_mu", key="tracking.K_mu", low=0.0, low_open=True, limit=1e6)
-        self.k_sigma = as_real(k_sigma, "tracking.k_sigma", key="tracking.k_sigma", low=0.0, low_open=True, limit=1e6)
+        self.K_mu = as_real(K_mu, "tracking.K_mu", key="tracking.K_mu", low=0.0, low_open=True, limit=MAX_GAIN)
+        self.k_sigma = as_real(k_sigma, "tracking.k_sigma", key="tracking.k_sigma", low=0.0, low_open=True, limit=MAX_GAIN)
         if self.control_period is not None and self.dt is not None:
             ratio = self.control_period / self.dt
             if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
@@ -306,6 +306,24 @@ class TrackingOptions(_Frozen):
     def __repr__(self):
         return ", ".join(f"{k}={v:g}" for k, v in self.to_dict().items() if v is not None).join(
             ("TrackingOptions(", ")"))
+
+
+def check_run_budget(T, n_robots, control_period, dt, *, prefix=""):
+    """Refuse a tracked run of horizon T whose control period exceeds T or whose integration
+    steps (``dt``, else the control period) exceed :data:`MAX_STEPS` or :data:`MAX_ROBOT_STEPS`
+    robot-steps, naming the setting (``prefix`` + its name: the file's key, or the argument).
+    None for either setting skips its checks (the default is chosen within the limits)."""
+    if control_period is not None and control_period > T:
+        raise InputError(f"{prefix}control_period: must not exceed the horizon T = {T:g}; got {control_period:g}",
+                         key=f"{prefix}control_period")
+    step = dt or control_period
+    if step is not None:
+        steps = T / step
+        key = f"{prefix}dt" if dt is not None else f"{prefix}control_period"
+        if steps > MAX_STEPS or steps * n_robots > MAX_ROBOT_STEPS:
+            raise InputError(f"{key}: {step:g} s over T = {T:g} s is {steps:.3g} integration steps for "
+                             f"{n_robots:,} robots; the documented limits are {MAX_STEPS:,} steps and "
+                             f"{MAX_ROBOT_STEPS:.0e} robot-steps", key=key)
 
 
 def _robots_overlap(q, radius):
@@ -482,17 +500,7 @@ class Mission(_Frozen):
         """Refuse a run whose size alone would take minutes or gigabytes, naming what to change."""
         tr = self.tracking
         T = self.T if self.T is not None else self.T_bounds[1]
-        if tr.control_period is not None and tr.control_period > T:
-            raise InputError(f"tracking.control_period: must not exceed the horizon T = {T:g}; got "
-                             f"{tr.control_period:g}", key="tracking.control_period")
-        step = tr.dt or tr.control_period
-        if step is not None:
-            steps = T / step
-            key = "tracking.dt" if tr.dt is not None else "tracking.control_period"
-            if steps > MAX_STEPS or steps * self.n_robots > MAX_ROBOT_STEPS:
-                raise InputError(f"{key}: {step:g} s over T = {T:g} s is {steps:.3g} integration steps for "
-                                 f"{self.n_robots:,} robots; the documented limits are {MAX_STEPS:,} steps and "
-                                 f"{MAX_ROBOT_STEPS:.0e} robot-steps", key=key)
+        check_run_budget(T, self.n_robots, tr.control_period, tr.dt, prefix="tracking.")
 
     # ------------------------------------------------------------------ properties
     @property

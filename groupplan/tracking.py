@@ -20,7 +20,7 @@ import numpy as np
 from ._validate import as_positive
 from .behaviors import Gains, Track
 from .errors import InputError
-from .mission import Mission, TrackingOptions
+from .mission import Mission, TrackingOptions, check_run_budget
 from .planner import Plan
 from .simulate import Clearance, Faults, Grouping, Separation, simulate
 
@@ -241,6 +241,10 @@ def _settings(mission, plan, control_period, dt, gains):
     else:
         Tc = control_period_for(plan)
     step = dt if dt is not None else (cfg.dt if cfg.dt is not None and control_period is None else Tc / 4)
+    if dt is not None:
+        step = as_positive(dt, "dt")
+    # the arguments within the same limits as the mission file's settings
+    check_run_budget(plan.T, mission.n_robots, Tc, step, prefix="")
     if gains is None:
         gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=mission.abstraction)
     return Tc, step, gains

@@ -80,6 +80,23 @@ def test_bad_input_is_one_line_exit_2(tmp_path):
     assert str(bad) in res.stderr and "robots" in res.stderr
 
 
+@pytest.mark.parametrize("flags, named", [
+    (["--control-period", "1e-7"], "integration steps"),  # ran for minutes (2e7 steps)
+    (["--dt", "1e-8"], "integration steps"),
+    (["--control-period", "3"], "must not exceed the horizon T = 2"),  # tracked past T, exit 1
+    (["--K-mu", "1e9"], "K_mu must have magnitude <= 1e+06"),  # the run blew up, exit 1
+    (["--K-mu", "nan"], "got nan"),
+    (["--k-sigma", "1e7"], "k_sigma must be a positive number <= 1e+06"),
+])
+def test_tracking_flags_keep_the_mission_files_limits(cli, tmp_path, flags, named):
+    """The command line's tracking settings go through the limits a mission file's [tracking]
+    table gets, before anything is planned: exit 2, one line naming the setting."""
+    code, out, err = cli("plan", PAPER, "--out", tmp_path / "o", "--no-figures", "--no-verify", *flags)
+    assert code == 2, err
+    assert err.strip().count("\n") == 0 and named in err
+    assert not (tmp_path / "o" / "plan.json").exists()  # refused before planning
+
+
 @pytest.mark.slow
 def test_no_plan_is_exit_3_naming_the_constraint(tmp_path):
     text = PAPER.read_text() + "\n[constraints]\nmax_speed = 2.0\n"

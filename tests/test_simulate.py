@@ -117,9 +117,9 @@ def test_gains_validation():
         gp.Gains([[1, 0.5], [0, 1]], 1.0, d=2, abstraction="covariance")
     with pytest.raises(gp.InputError, match="K_mu must be positive definite"):
         gp.Gains([[1, 0], [0, -1]], 1.0, d=2, abstraction="covariance")
-    with pytest.raises(gp.InputError, match="k_sigma must be a positive number or 3 positive numbers"):
+    with pytest.raises(gp.InputError, match=r"k_sigma must be a positive number <= 1e\+06 or 3 of them"):
         gp.Gains(1.0, [1, 0, 1], d=2, abstraction="covariance")
-    with pytest.raises(gp.InputError, match="k_sigma must be a positive number or 1 positive numbers"):
+    with pytest.raises(gp.InputError, match=r"k_sigma must be a positive number <= 1e\+06 or 1 of them"):
         gp.Gains(1.0, -1.0, d=2, abstraction="variance")
     with pytest.raises(gp.InputError, match="g_target: Sigma must be positive definite"):
         gp.Stabilize([0, 0, 1, 2, 1], {"K_mu": 1.0, "k_sigma": 1.0}, d=2, abstraction="covariance")
