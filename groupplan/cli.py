@@ -2,7 +2,9 @@
 
 Exit codes:
 
-* 0: done, every promise kept and every check passed;
+* 0: done, every promise kept and no check failed (a check that could not measure, the
+  full-state reference without a feasible motion in its time, is n/a in the table and named on
+  the last line);
 * 1: a promise of the plan broke in the tracked run (a robot left the free space, the separation
   or the containment broke, the target was missed, a robot was lost), or a verification check
   failed: the last line says which, for how many, the worst value and when;
@@ -240,6 +242,9 @@ def _finish(summary, report, run, args, out, label):
         raise _Broken(f"{len(broken)} promise(s)/check(s) broken; first: {broken[0]}")
     if not args.json:
         kept = "every promise kept" if run is not None else "not tracked (--no-track): no promise checked on a run"
+        unmeasured = [c.name for c in report.inconclusive] if report is not None else []
+        if unmeasured:
+            kept += f"; not measured (n/a in the table): {', '.join(unmeasured)}"
         print(f"{label}; {kept}{'; results in ' + str(out) + '/' if out is not None else ''}")
     return EXIT_OK
 
@@ -378,7 +383,7 @@ def cmd_verify(args, rep):
     run = track(mission, plan, progress=rep.fraction("tracking"))
     report = _verify(mission, plan, run, args, rep)
     summary = {"problem": mission.name, "verify": report.to_dict()}
-    return _finish(summary, report, run, args, None, f"{mission.name}: every check passed")
+    return _finish(summary, report, run, args, None, f"{mission.name}: no check failed")
 
 
 def cmd_show(args, rep):

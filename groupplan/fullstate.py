@@ -157,7 +157,7 @@ def _close_pairs(knots, sep, factor):
     return out
 
 
-def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None, rounds=3):
+def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None, rounds=8, time_limit=60.0):
     """Minimum total energy over all N*d robot coordinates (no abstraction), CasADi + IPOPT.
 
     Parameters
@@ -174,13 +174,18 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     T : float, optional, keyword-only
         Horizon (default the mission's).
     rounds : int, keyword-only
-        Rounds of "solve, re-derive each robot's cells and the close pairs from the solution".
+        At most this many rounds of "solve, re-derive each robot's cells and the close pairs from
+        the solution" (they stop when the solution keeps every pair apart and its cells stay).
+    time_limit : float, keyword-only
+        Seconds of IPOPT in all (its wall-clock limit, shared by the rounds).
 
     Returns
     -------
     dict
-        ``energy``, ``status``, ``success``, ``solve_time``, ``q`` (K + 1, N, 2), ``rounds``,
-        ``separation`` (the exact closest pair over every interval, or None).
+        ``energy``, ``status``, ``success`` (IPOPT converged *and* the motion keeps every pair
+        apart over every interval), ``solve_time``, ``q`` (K + 1, N, 2), ``rounds``,
+        ``separation`` (the exact closest pair over every interval, or None): the feasible
+        solution of least energy, else the last one.
     """
     q0 = mission.q0
     N = q0.shape[0]
@@ -193,9 +198,9 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     knots = np.asarray(warm_start, dtype=float)
     if knots.shape != (K + 1, N, 2):
         raise InputError(f"warm_start must have shape ({K + 1}, {N}, 2); got {knots.shape}")
-    sep = mission.constraints.separation
+    sep = mission.constraints.separation if constrained else None
     best, t_total = None, 0.0
-    pairs = _close_pairs(knots, sep, 2.0) if constrained and sep is not None else []
+    pairs = _close_pairs(knots, sep, 2.0) if sep is not None else []
     # IPOPT's tolerances are absolute: the objective in the energy's own unit (length^2 / time,
     # the planner's unit of length and the horizon), so that a mission and its time-scaled copy
     # are the same program (by length alone, T = 0.2 gave an objective 10x paper_tunnel's and
@@ -204,29 +209,33 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     for rnd in range(max(1, rounds)):
         schedule = _cell_schedule(mission, knots)
         nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained, L)
-        comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000},
-                           objective_unit=L**2 / T)
+        left = max(time_limit - t_total, 1.0)
+        comp = nlp.compile(energy, {"print_level": 0, "sb": "yes", "tol": 1e-12, "max_iter": 3000,
+                                    "max_wall_time": left}, objective_unit=L**2 / T)
         init = _initial(nlp, mission, knots, pairs)
         sol = comp.solve(comp.initial(init), np.zeros(0))
         t_total += sol.solve_time
         q = nlp.blocks["q"].read(sol.x).reshape(2, K, N).transpose(1, 2, 0)
         q = np.concatenate([q0[None], q])
-        result = {"energy": float(sol.f), "status": sol.status,
-                  "success": sol.status in ("optimal", "inaccurate"), "q": q}
+        converged = sol.status in ("optimal", "inaccurate")
+        closest = _closest_over_intervals(q) if sep is not None else None
+        # the pair rows hold only the pairs that came close: a solution is a full-state motion
+        # of the mission only if no other pair came closer than the separation
+        result = {"energy": float(sol.f), "status": sol.status, "q": q, "separation": closest,
+                  "success": converged and (closest is None or closest >= sep * (1 - 1e-6))}
         if result["success"] and (best is None or result["energy"] < best["energy"] - 1e-12 * abs(best["energy"])):
             best = result
-        if not constrained:
+        if not constrained or t_total >= time_limit:
             break
-        missing = [p for p in _close_pairs(q, sep, 1.0) if p not in pairs] if sep is not None else []
+        missing = [p for p in _close_pairs(q, sep, 1.5) if p not in pairs] if sep is not None else []
         new_schedule = _cell_schedule(mission, q)
-        if not missing and np.array_equal(new_schedule, schedule) and rnd:
+        if result["success"] and np.array_equal(new_schedule, schedule) and rnd:
             break
         pairs = sorted(set(pairs) | set(missing))
-        knots = q if result["success"] else knots
+        knots = q if converged else knots
     best = best or result
     best["solve_time"] = t_total
     best["rounds"] = rnd + 1
-    best["separation"] = _closest_over_intervals(best["q"]) if sep is not None and constrained else None
     return best
 
 

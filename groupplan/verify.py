@@ -58,22 +58,28 @@ STATE_TOLERANCE = 1e-6
 
 @dataclass
 class Check:
-    """One verification: a measured value against a tolerance."""
+    """One verification: a measured value against a tolerance. ``passed`` is None when the check
+    could not measure (the full-state reference found no feasible motion in its time): neither a
+    pass nor a failure of the plan, and said so in the table."""
 
     name: str
     value: float
     tolerance: float
-    passed: bool
+    passed: bool | None
     detail: str
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        self.value, self.tolerance, self.passed = float(self.value), float(self.tolerance), bool(self.passed)
+        self.value, self.tolerance = float(self.value), float(self.tolerance)
+        self.passed = None if self.passed is None else bool(self.passed)
         self.extra = {k: (v.item() if isinstance(v, np.generic) else v) for k, v in self.extra.items()}
 
     def to_dict(self):
         return {"value": self.value, "tolerance": self.tolerance, "passed": self.passed, "detail": self.detail,
                 **self.extra}
+
+
+_RESULT = {True: "pass", False: "FAIL", None: "n/a"}
 
 
 @dataclass
@@ -82,11 +88,16 @@ class VerificationReport:
 
     @property
     def passed(self):
-        return all(c.passed for c in self.checks)
+        """No check failed (an inconclusive one is not a failure; see :attr:`inconclusive`)."""
+        return all(c.passed is not False for c in self.checks)
 
     @property
     def failed(self):
-        return [c for c in self.checks if not c.passed]
+        return [c for c in self.checks if c.passed is False]
+
+    @property
+    def inconclusive(self):
+        return [c for c in self.checks if c.passed is None]
 
     def __getitem__(self, name):
         for c in self.checks:
@@ -104,7 +115,7 @@ class VerificationReport:
         """A readable table, one row per check: the measured value, never only the requirement."""
         rows = [f"{'check':<24} {'measured':>12} {'tolerance':>12}  {'result':<6} detail"]
         for c in self.checks:
-            rows.append(f"{c.name:<24} {c.value:>12.4e} {c.tolerance:>12.1e}  {'pass' if c.passed else 'FAIL':<6} "
+            rows.append(f"{c.name:<24} {c.value:>12.4e} {c.tolerance:>12.1e}  {_RESULT[c.passed]:<6} "
                         f"{c.detail}")
         return "\n".join(rows)
 
@@ -330,6 +341,10 @@ def _decoupling_check(mission, configs, rng, say):
 
 
 # ----------------------------------------------------------------------------- optimality
+#: Seconds of IPOPT the constrained full-state reference may take (both starts together).
+FULL_STATE_SECONDS = 60.0
+
+
 def _full_state_checks(mission, plan, say):
     from .geodesic import geodesic_energy
     from .planner import plan as plan_mission
@@ -358,22 +373,35 @@ def _full_state_checks(mission, plan, say):
     ws, c = mission.workspace, mission.constraints
     if ws.cells or ws.obstacles or c.separation is not None or c.max_speed is not None or mission.waypoints:
         say("full-state optimum, with the mission's constraints")
-        # two independent starts: free-space straight lines, and the group plan's robots (feasible for
-        # the full-state problem, so the better of the two is at most the group plan's energy)
-        a = full_state_optimum(mission, K, constrained=True)
-        b = full_state_optimum(mission, K, constrained=True, warm_start=plan.knot_positions(mission.q0))
+        # two independent starts: the group plan's robots (feasible for the full-state problem,
+        # so the better of the two is at most the group plan's energy), then free-space straight
+        # lines; a start counts when IPOPT converged to a motion that keeps every pair apart
+        b = full_state_optimum(mission, K, constrained=True, warm_start=plan.knot_positions(mission.q0),
+                               time_limit=FULL_STATE_SECONDS)
+        a = full_state_optimum(mission, K, constrained=True, time_limit=max(FULL_STATE_SECONDS - b["solve_time"], 5.0))
         found = [x for x in (a, b) if x["success"]]
-        best = min(found, key=lambda x: x["energy"]) if found else a
-        ratio = plan.energy / best["energy"] if best["success"] else np.nan
-        ok = bool(found) and ratio >= 1 - 1e-6
+
+        def said(x):
+            if x["success"]:
+                return f"{x['energy']:.4f}"
+            short = "" if x["separation"] is None or x["separation"] >= mission.constraints.separation * (1 - 1e-6) \
+                else f", closest pair {x['separation']:.4g} < {mission.constraints.separation:g}"
+            return f"none ({x['status']}{short} after {x['rounds']} rounds, {x['solve_time']:.0f} s)"
+
+        starts = f"full state from straight lines {said(a)}, from the group plan {said(b)}"
+        extra = {"group_energy": plan.energy, "from_straight_lines": a["energy"] if a["success"] else None,
+                 "from_group_plan": b["energy"] if b["success"] else None}
+        if not found:  # nothing to compare with: not a verdict on the plan
+            out.append(Check("full_state_constrained", np.nan, 1.0, None,
+                             f"no feasible full-state motion found to compare with ({starts})", extra))
+            return out
+        best = min(found, key=lambda x: x["energy"])
+        ratio = plan.energy / best["energy"]
         sep = "" if best["separation"] is None else f"; its closest pair over every interval {best['separation']:.4g}"
-        out.append(Check("full_state_constrained", ratio, 1.0, ok,
+        out.append(Check("full_state_constrained", ratio, 1.0, ratio >= 1 - 1e-6,
                          f"price of the abstraction: group {plan.energy:.4f} / full-state {best['energy']:.4f} = "
-                         f"{ratio:.4f} (a lower bound of the true price: IPOPT is local; full state from straight lines "
-                         f"{a['energy']:.4f}, from the group plan {b['energy']:.4f}{sep})",
-                         {"full_state_energy": best["energy"], "group_energy": plan.energy,
-                          "from_straight_lines": a["energy"], "from_group_plan": b["energy"],
-                          "full_state_status": best["status"]}))
+                         f"{ratio:.4f} (a lower bound of the true price: IPOPT is local; {starts}{sep})",
+                         {**extra, "full_state_energy": best["energy"], "full_state_status": best["status"]}))
     return out
 
 

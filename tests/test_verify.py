@@ -144,20 +144,75 @@ def test_full_state_reference_is_per_robot_and_exact_between_knots():
     assert "a lower bound of the true price" in check.detail
 
 
-@pytest.mark.parametrize("T", [0.2, 0.002])
-def test_the_full_state_reference_scales_with_the_horizon(T):
+def test_the_full_state_reference_scales_with_the_horizon():
     """Time scaling: q(t) -> q(t T0 / T) maps every feasible motion of horizon T0 to one of
     horizon T with the same geometry (paper_tunnel has no speed limit) and energy x T0 / T, so
     the full-state optimum's energy times T is the same at every horizon; relative 1e-9 (IPOPT's
     tolerance 1e-12 on an objective of order one in the energy's unit). The reference used to
-    stop early ("search direction too small", the check's ratio NaN) at T = 0.2, because its
-    objective was scaled by length only."""
+    stop early ("search direction too small", the check's ratio NaN, verify.json unwritable) at
+    T = 0.2, because its objective was scaled by length only."""
     base = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
-    short = base.replace(T=T)
     plan = gp.plan(base)
     ref = gp.full_state_optimum(base, plan.K, constrained=True, warm_start=plan.knot_positions())
-    got = gp.full_state_optimum(short, plan.K, constrained=True, warm_start=plan.knot_positions())
-    assert ref["success"] and got["success"], (ref["status"], got["status"])
-    assert got["energy"] * T == pytest.approx(ref["energy"] * base.T, rel=1e-9)
-    check = gp.verify(short, gp.plan(short), full_state=True)["full_state_constrained"]
-    assert np.isfinite(check.value) and check.passed, check.detail
+    for T in (0.2, 0.002):
+        got = gp.full_state_optimum(base.replace(T=T), plan.K, constrained=True, warm_start=plan.knot_positions())
+        assert ref["success"] and got["success"], (T, ref["status"], got["status"])
+        assert got["energy"] * T == pytest.approx(ref["energy"] * base.T, rel=1e-9)
+
+
+def test_a_nan_measurement_is_written_as_null(tmp_path):
+    """JSON has no NaN: a check that measured NaN is still written (as null), not an error."""
+    import json
+
+    from groupplan.results import write_json
+
+    write_json(tmp_path / "v.json", {"check": {"value": float("nan"), "extra": [np.float64("inf"), 1.0]}})
+    assert json.loads((tmp_path / "v.json").read_text()) == {"check": {"value": None, "extra": [None, 1.0]}}
+
+
+def disc_room():
+    """10 robots around a disc in a wide room, variance abstraction, separation 0.2 (2 radii):
+    the full-state motion from straight lines first brings pairs together that no row held."""
+    data = {"abstraction": "variance", "robot_radius": 0.1,
+            "robots": {"grid": {"origin": [0.0, 0.0], "shape": [5, 2], "spacing": 0.5}}, "horizon": {"T": 6.0},
+            "target": {"mu": [16.0, 0.25], "sigma": 0.3},
+            "workspace": {"bounds": [[-8.0, 24.0], [-12.0, 12.0]],
+                          "discs": [{"center": [8.0, 0.5], "radius": 2.0}]},
+            "constraints": {"bound": "worst_case"}}
+    return gp.problem_from_dict(data)
+
+
+def test_a_full_state_motion_counts_only_if_it_keeps_every_pair_apart():
+    """The reference adds pair rows only for the pairs that came close; one round from straight
+    lines ends with a pair 0.077 apart (separation 0.2), which used to count as the optimum and
+    give a price of 1.0764 against an infeasible motion. Now that round is no success, and the
+    rounds go on until the exact closest pair over every interval (groupplan.pairs, a closed
+    form per interval) keeps the separation, to 1e-6 relative."""
+    mission = disc_room()
+    plan = gp.plan(mission)
+    one = gp.full_state_optimum(mission, plan.K, constrained=True, rounds=1)
+    assert one["status"] == "optimal" and one["separation"] < 0.1
+    assert not one["success"]
+    full = gp.full_state_optimum(mission, plan.K, constrained=True)
+    assert full["success"] and full["separation"] >= 0.2 * (1 - 1e-6)
+    assert full["energy"] < plan.energy  # the relaxation's optimum is at most the group plan's
+
+
+def test_no_feasible_reference_is_not_a_verdict(gather, monkeypatch):
+    """When neither start converges to a feasible motion, full_state_constrained is n/a: not a
+    pass (its value is NaN, the table says n/a) and not a failure of the plan."""
+    import importlib
+
+    V = importlib.import_module("groupplan.verify")
+
+    mission, plan = gather
+    monkeypatch.setattr(V, "full_state_optimum", lambda m, K, **kw: {
+        "energy": 1.0, "status": "iteration_limit", "success": False, "separation": 0.01, "rounds": 2,
+        "solve_time": 60.0})
+    checks = V._full_state_checks(mission, plan, lambda *a: None)
+    check = checks[-1]
+    assert check.name == "full_state_constrained" and check.passed is None and np.isnan(check.value)
+    assert "no feasible full-state motion" in check.detail and "closest pair 0.01 < 0.15" in check.detail
+    report = V.VerificationReport([check])
+    assert report.passed and not report.failed and report.inconclusive == [check]
+    assert " n/a " in report.table()
