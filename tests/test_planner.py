@@ -913,3 +913,19 @@ def test_ipopt_begins_cold_only_without_multipliers(monkeypatch):
     ocp = gp.GroupOCP(own)
     ocp.solve()
     assert ocp._compiled.cold_solver is None
+
+
+def test_a_leg_ends_in_a_cell_its_formation_fits_in():
+    """paper_tunnel with the target moved to (17, 0) inside the tunnel cell (x <= 19) and spread
+    back to the start's sigma 7.3: that formation is 6 m tall and cannot be in the 4.4 m tunnel,
+    only in the room beyond. The schedule used to end the plan in the first cell along the chain
+    that holds the target *point* (the tunnel) and the mission was refused as infeasible (by
+    0.98 on the target spread); the leg now ends in a cell the formation fits in. Checked on the
+    plan's robots, exactly (verify's plan checks: every robot's segment in the free space)."""
+    base = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    mission = base.replace(target=gp.Target(mu=[17.0, 0.0], sigma=7.3))
+    plan = gp.plan(mission)
+    assert plan.success and plan.cells[-1] == len(mission.workspace.free_cells) - 1
+    report = gp.verify(mission, plan, full_state=False)
+    for name in ("plan_target", "plan_free_space", "plan_separation"):
+        assert report[name].passed, report[name].detail

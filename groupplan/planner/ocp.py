@@ -299,9 +299,9 @@ class GroupOCP:
         tgt = mission.target
         legs.append((self.K, tgt.mu if tgt.mu is not None else tgt.region.chebyshev()[0], fits.get("target")))
         out, a = [], 0
-        for b, point, _ in legs:
+        for b, point, fit in legs:
             if b > a:
-                out.append((a, b, point))
+                out.append((a, b, point, fit))
                 a = b
         return out
 

@@ -41,8 +41,11 @@ def schedule(workspace, margin, mu0, start_cell, legs, K):
     mu0 : (2,) ndarray
     start_cell : int
         The cell that holds the start set.
-    legs : list of (knot_from, knot_to, point_to)
-        The mission's legs in order, the last ending at knot K at the goal point.
+    legs : list of (knot_from, knot_to, point_to, fits)
+        The mission's legs in order, the last ending at knot K at the goal point; ``fits``: the
+        cells the formation at the leg's end fits in (None: any cell that holds the point). A
+        leg ends in a cell that holds its end point *and* its formation: the first cell along
+        the chain that holds the point may be too narrow for the formation there.
 
     Returns
     -------
@@ -54,7 +57,7 @@ def schedule(workspace, margin, mu0, start_cell, legs, K):
     mu = np.empty((K + 1, 2))
     mu[0] = mu0
     current, prev = start_cell, np.asarray(mu0, float)
-    for a, b, target in legs:
+    for a, b, target, fits in legs:
         target = np.asarray(target, float)
         if len(cells) == 1:
             s = (np.arange(a, b + 1) - a)[:, None] / max(b - a, 1)
@@ -63,6 +66,8 @@ def schedule(workspace, margin, mu0, start_cell, legs, K):
             continue
         holding = _holding(cells, target, margin) or \
             [int(np.argmax([c.signed_clearance(target[None])[0] for c in cells]))]
+        if fits:
+            holding = [i for i in holding if i in fits] or list(fits)
         end = min(holding, key=lambda i: (abs(i - current), -i))
         step = 1 if end >= current else -1
         chain = list(range(current, end + step, step))
