@@ -184,6 +184,41 @@ def check_target(mission, plan):
                  f"planned robots' moments vs the mission: worst relative error {worst:.3g} ({where})")
 
 
+def check_horizon(mission, plan):
+    """The plan's horizon is the mission's (a fixed T), or within its bounds (a free one)."""
+    T = plan.T
+    if mission.T is not None:
+        off = abs(T - mission.T)
+        return Check("plan_horizon", off, 1e-9 * mission.T, off <= 1e-9 * mission.T,
+                     f"the plan reaches its target at t = {T:.9g}; the mission's horizon is T = {mission.T:g}")
+    lo, hi = mission.T_bounds
+    off = max(lo - T, T - hi, 0.0)
+    return Check("plan_horizon", off, 1e-9 * hi, off <= 1e-9 * hi,
+                 f"the plan's horizon T = {T:.9g}; the mission's bounds [{lo:g}, {hi:g}]")
+
+
+def check_degeneracy(mission, plan, per_interval=32):
+    """``lambda_min`` of the planned robots' covariance over every interval >= the mission's
+    ``min_eigenvalue``: the robots move on straight segments, so their covariance at
+    ``t = (1 - s) t_j + s t_{j+1}`` is ``Phi(s) Sigma_0 Phi(s)^T`` with Phi linear in s and
+    Sigma_0 the start robots' own covariance; at the knots (where the planner holds it) and at
+    ``per_interval`` instants of each interval."""
+    floor = mission.constraints.min_eigenvalue
+    _, Sigma0, _ = mission.abstraction.moments(mission.q0)
+    Sigma0 = np.asarray(Sigma0, float)[:2, :2]
+    s = np.linspace(0.0, 1.0, per_interval + 1)[:-1]
+    Phi = plan.Phi[:, :2, :2]
+    P = (1 - s)[None, :, None, None] * Phi[:-1, None] + s[None, :, None, None] * Phi[1:, None]
+    P = np.concatenate([P.reshape(-1, 2, 2), Phi[-1:]])
+    S = P @ Sigma0 @ np.swapaxes(P, 1, 2)
+    lam = np.linalg.eigvalsh(S)[:, 0]
+    i = int(np.argmin(lam))
+    t = np.concatenate([(plan.times[:-1, None] + s[None] * np.diff(plan.times)[:, None]).ravel(), plan.times[-1:]])[i]
+    return Check("plan_degeneracy", float(lam[i]), floor, lam[i] >= floor * (1 - 1e-6),
+                 f"smallest eigenvalue of the planned robots' covariance {lam[i]:.6g} at t = {t:.4g} (the knots and "
+                 f"{per_interval} instants per interval); required >= {floor:g}")
+
+
 def check_free_space(mission, plan):
     """Every robot's planned segment of every interval in the free space (exact, per robot)."""
     knots = plan.robot_positions(plan.times, mission.q0)
@@ -445,8 +480,11 @@ def verify(mission: Mission, plan: Plan, run=None, *, samples: int = 8, full_sta
                          f"{mission.n_robots}, {mission.abstraction.name!r}")
     say = progress or (lambda msg: None)
     say("the plan against the mission")
-    checks = [check_target(mission, plan), check_free_space(mission, plan), check_energy(mission, plan)]
+    checks = [check_horizon(mission, plan), check_target(mission, plan), check_free_space(mission, plan),
+              check_energy(mission, plan)]
     c = mission.constraints
+    if c.min_eigenvalue is not None:
+        checks.append(check_degeneracy(mission, plan))
     if c.separation is not None:
         checks.append(check_separation(mission, plan))
     if c.max_speed is not None:

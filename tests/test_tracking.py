@@ -127,6 +127,9 @@ def test_track_refuses_what_it_cannot_track(tunnel):
         gp.track(mission, failed)
     with pytest.raises(gp.InputError, match="plan must be a groupplan.Plan"):
         gp.track(mission, None)
+    # a plan for another horizon reached its target at its own T and the run kept every promise
+    with pytest.raises(gp.InputError, match="plan reaches its target at t = 2; the mission's horizon is T = 3"):
+        gp.track(mission.replace(T=3.0), plan)
 
 
 def test_a_delayed_broadcast_is_predicted_to_the_robots_time(tunnel):

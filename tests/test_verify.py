@@ -216,3 +216,32 @@ def test_no_feasible_reference_is_not_a_verdict(gather, monkeypatch):
     report = V.VerificationReport([check])
     assert report.passed and not report.failed and report.inconclusive == [check]
     assert " n/a " in report.table()
+
+
+def test_a_plan_for_another_horizon_fails_plan_horizon(gather):
+    """A plan reaching the target at t = 12 verified against the same mission with T = 24 (the
+    waypoint at t = 6 still on a knot) used to pass every check (plan_target looked at the
+    plan's own T)."""
+    mission, plan = gather
+    assert gp.verify(mission, plan, full_state=False)["plan_horizon"].passed
+    later = gp.verify(mission.replace(T=2 * mission.T), plan, full_state=False)
+    check = later["plan_horizon"]
+    assert not check.passed and check.value == pytest.approx(12.0) and "T = 24" in check.detail
+
+
+def test_a_plan_below_the_eigenvalue_floor_fails_plan_degeneracy(gather):
+    """constraints.min_eigenvalue was never verified. gather_spread's plan narrows to
+    lambda_min(Sigma) = 0.1 at t = 6 (its target spread; planned with the default floor): a
+    floor of 0.05 holds, one of 0.2 breaks, by the planned robots' covariance (here from
+    Phi(s) Sigma_0 Phi(s)^T, compared with the robots' own sample covariance at that instant)."""
+    mission, plan = gather
+    c = mission.constraints.to_dict()
+    low = gp.verify(mission.replace(constraints={**c, "min_eigenvalue": 0.05}), plan, full_state=False)
+    assert low["plan_degeneracy"].passed
+    high = gp.verify(mission.replace(constraints={**c, "min_eigenvalue": 0.2}), plan, full_state=False)
+    check = high["plan_degeneracy"]
+    assert not check.passed
+    t = float(check.detail.split("at t = ")[1].split()[0])
+    q = plan.robot_positions([t], mission.q0)[0]
+    own = np.linalg.eigvalsh(np.cov(q.T, bias=True))[0]  # the robots' own covariance (1/N)
+    assert check.value == pytest.approx(own, rel=1e-9)
