@@ -44,6 +44,23 @@ IPOPT_OPTIONS = {
     "warm_start_init_point": str, "warm_start_bound_push": float, "warm_start_mult_bound_push": float,
     "print_level": int, "mehrotra_algorithm": str, "alpha_for_y": str, "recalc_y": str,
 }
+#: The values IPOPT's documentation allows for each option of :data:`IPOPT_OPTIONS`: the choices
+#: of a string option; for a number ``(low, high, low_open)``. Checked here, so that a value IPOPT
+#: would refuse (or a line break in a string) is named as bad input before any solve.
+IPOPT_VALUES = {
+    "mu_strategy": ("monotone", "adaptive"),
+    "linear_solver": ("mumps", "spral", "ma27", "ma57", "ma77", "ma86", "ma97", "pardiso", "pardisomkl", "wsmp"),
+    "hessian_approximation": ("exact", "limited-memory"),
+    "nlp_scaling_method": ("none", "gradient-based", "equilibration-based"),
+    "warm_start_init_point": ("yes", "no"), "mehrotra_algorithm": ("yes", "no"), "recalc_y": ("yes", "no"),
+    "alpha_for_y": ("primal", "bound-mult", "min", "max", "full", "min-dual-infeas", "safer-min-dual-infeas",
+                    "primal-and-full", "dual-and-full", "acceptor"),
+    "mu_init": (0.0, None, True), "acceptable_tol": (0.0, None, True), "constr_viol_tol": (0.0, None, True),
+    "bound_push": (0.0, None, True), "bound_frac": (0.0, 0.5, True), "max_cpu_time": (0.0, None, True),
+    "max_wall_time": (0.0, None, True), "warm_start_bound_push": (0.0, None, True),
+    "warm_start_mult_bound_push": (0.0, None, True), "acceptable_iter": (0, 10**7, False),
+    "print_level": (0, 12, False),
+}
 
 
 def _frozen_setattr(self, name, value):
@@ -240,15 +257,16 @@ class SolverOptions(_Frozen):
                 raise InputError(f"{key}: not an IPOPT option groupplan passes through; allowed: "
                                  f"{sorted(IPOPT_OPTIONS)} (tol and max_iter are solver.tol and solver.max_iter)",
                                  key=key)
-            kind = IPOPT_OPTIONS[name]
+            kind, allowed = IPOPT_OPTIONS[name], IPOPT_VALUES[name]
             if kind is str:
-                if not isinstance(value, str) or len(value) > 64:
-                    raise InputError(f"{key} must be a string; got {value!r}", key=key)
+                if not isinstance(value, str) or value not in allowed:
+                    raise InputError(f"{key} must be one of {list(allowed)}; got {value!r}", key=key)
                 clean[name] = value
             elif kind is int:
-                clean[name] = as_whole(value, key, key=key, low=0, high=10**7)
+                clean[name] = as_whole(value, key, key=key, low=allowed[0], high=allowed[1])
             else:
-                clean[name] = as_real(value, key, key=key, low=0.0)
+                low, high, low_open = allowed
+                clean[name] = as_real(value, key, key=key, low=low, low_open=low_open, high=high)
         self.ipopt = clean
         self._freeze()
 

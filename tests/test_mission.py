@@ -1,6 +1,8 @@
 """Missions in code (numpy in, validation included), the controller for a real loop, and the
 plan's per-robot evaluation."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -76,6 +78,30 @@ def test_ipopt_options_from_a_file_and_a_warm_start_from_a_plan(tmp_path):
     first = gp.plan(mission)
     warm = gp.plan(mission, warm_start=first)
     assert warm.energy == pytest.approx(first.energy, rel=1e-7) and warm.iterations <= first.iterations
+
+
+@pytest.mark.parametrize("option, value, named", [
+    ("max_cpu_time", 0.0, "must be > 0"),  # IPOPT refused it mid-build: an internal error (exit 4)
+    ("linear_solver", "mumps\nX", "must be one of"),  # a line break reached IPOPT's option parser
+    ("hessian_approximation", "bfgs", "must be one of ['exact', 'limited-memory']"),
+    ("bound_frac", 0.7, "must be <= 0.5"),
+    ("print_level", 13, "must be <= 12"),
+])
+def test_ipopt_option_values_are_checked_against_ipopts_own(option, value, named):
+    with pytest.raises(gp.InputError, match=re.escape(named)) as err:
+        gp.SolverOptions(ipopt={option: value})
+    assert f"solver.ipopt.{option}" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_a_limited_memory_hessian_plans_or_says_why():
+    """hessian_approximation = "limited-memory" is allowed: IPOPT then has no Hessian function for
+    the second (cold-start) solver to share, which was a KeyError-like internal error. It now
+    solves (paper_tunnel: L-BFGS stops without converging, a status, not a crash)."""
+    mission = gp.missions.load("paper_tunnel")
+    mission = mission.replace(solver=mission.solver.replace(ipopt={"hessian_approximation": "limited-memory"},
+                                                            max_iter=50))
+    plan = gp.plan(mission, raise_on_failure=False)
+    assert plan.status in ("optimal", "inaccurate", "iteration_limit", "failed")
 
 
 def test_plan_evaluation_is_vectorised_and_consistent():

@@ -198,7 +198,8 @@ class NLP:
         cold = None
         if cold_options:
             shared = {name: solver.get_function(f"nlp_{name}") for name in ("grad_f", "jac_g")}
-            shared["hess_lag"] = solver.get_function("nlp_hess_l")
+            if ipopt_options.get("hessian_approximation", "exact") == "exact":  # else IPOPT has no Hessian
+                shared["hess_lag"] = solver.get_function("nlp_hess_l")
             cold = ca.nlpsol("groupplan_cold", "ipopt", problem,
                              {**options, **shared, "ipopt": {**ipopt_options, **cold_options}})
         lbg = np.zeros(self.ng)
