@@ -408,16 +408,20 @@ def cmd_show(args, rep):
 
 
 def _robot_list(spec, n):
-    """``0,3,5-9`` -> [0, 3, 5, 6, 7, 8, 9]."""
+    """``0,3,5-9`` -> [0, 3, 5, 6, 7, 8, 9]: indices in [0, n - 1], each once."""
     out = []
-    try:
-        for part in spec.split(","):
-            a, _, b = part.partition("-")
-            out.extend(range(int(a), int(b) + 1) if b else [int(a)])
-    except ValueError as exc:
-        raise InputError(f"--robots must be indices and ranges such as 0,3,5-9; got {spec!r}") from exc
-    if not out or min(out) < 0 or max(out) >= n:
-        raise InputError(f"--robots must be robot indices in [0, {n - 1}]; got {spec!r}")
+    for part in spec.split(","):
+        a, dash, b = part.strip().partition("-")
+        try:
+            lo, hi = int(a), int(b) if dash else int(a)
+        except ValueError as exc:
+            raise InputError(f"--robots must be indices and ranges such as 0,3,5-9; got {spec!r}") from exc
+        if not 0 <= lo <= hi < n:  # checked before a range is expanded (0-99999999999 filled the memory)
+            raise InputError(f"--robots: {part.strip()!r} is not a robot index or an increasing range of them in "
+                             f"[0, {n - 1}]")
+        out.extend(range(lo, hi + 1))
+    if len(set(out)) != len(out):
+        raise InputError(f"--robots lists a robot more than once: {spec!r}")
     return out
 
 
@@ -431,7 +435,7 @@ def cmd_export(args, rep):
     if args.smooth is not None and args.format != "crazyswarm":
         raise InputError(f"--smooth: only with --format crazyswarm (the {args.format} knot table is the plan's own "
                          f"straight segments)")
-    robots = _robot_list(args.robots, mission.n_robots) if args.robots else None
+    robots = _robot_list(args.robots, mission.n_robots) if args.robots is not None else None
     out = pathlib.Path(args.out)
     if args.format == "crazyswarm":
         report = export.crazyswarm(plan, mission, out, robots=robots, z=args.z, yaw=args.yaw, smooth=args.smooth)

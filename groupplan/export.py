@@ -89,9 +89,12 @@ def segments(plan, q0=None, *, robots=None, smooth=None):
         coefs[:, 0], coefs[:, 1] = knots[:-1], vel
         return ids, h, coefs
     d = float(smooth)
-    if not (0 < d <= 0.5 * h.min() * (1 + 1e-9)):
-        raise InputError(f"smooth must be a blend half-width in (0, {0.5 * h.min():g}] s (half the shortest "
-                         f"interval); got {smooth!r}")
+    # the blend's coefficient of tau^k grows like 1 / d^(k - 1): below a thousandth of an
+    # interval they are no longer numbers a robot's trajectory table can hold (1e-300 gave inf)
+    low, high = 1e-3 * h.min(), 0.5 * h.min()
+    if not (low * (1 - 1e-9) <= d <= high * (1 + 1e-9)):
+        raise InputError(f"smooth must be a blend half-width in [{low:g}, {high:g}] s (a thousandth to half of the "
+                         f"shortest interval); got {smooth!r}")
     cut_in = np.r_[0.0, np.full(K - 1, d)]  # each line starts d after its knot (the first at t = 0)
     cut_out = np.r_[np.full(K - 1, d), 0.0]  # and ends d before the next (the last at T)
     coefs = np.zeros((2 * K - 1, 8, *knots.shape[1:]))
@@ -188,9 +191,10 @@ def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
 
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    for name, value in (("z", z), ("yaw", yaw)):
-        if not np.isfinite(value):
-            raise InputError(f"{name} must be finite; got {value!r}")
+    from ._validate import as_real
+
+    z = as_real(z, "z (the altitude, m)")  # finite and at most MAX_MAGNITUDE, as every length of a mission
+    yaw = as_real(yaw, "yaw (rad)", low=-2 * np.pi, high=2 * np.pi)
     ids, durations, coefs = segments(plan, mission.q0, robots=robots, smooth=smooth)
     width = max(3, len(str(mission.n_robots - 1)))
     table = np.zeros((len(ids), len(durations), 33))  # per robot: duration, x, y, z, yaw coefficient blocks

@@ -3,6 +3,7 @@ table, smoothing with its own checks, and the command line."""
 
 import json
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -109,6 +110,9 @@ def test_smoothing_is_c2_close_to_the_plan_and_checked(tunnel, tmp_path):
     assert alone["closest_pair"] < 1.1 * mission.constraints.separation
     with pytest.raises(gp.InputError, match="smooth must be a blend half-width"):
         gp.export.crazyswarm(plan, mission, tmp_path, smooth=1.0)
+    # a blend of 1e-300 s wrote coefficients of inf (the tau^6 one grows like 1 / d^5) and exit 0
+    with pytest.raises(gp.InputError, match=r"smooth must be a blend half-width in \[5e-05, 0.025\] s"):
+        gp.export.crazyswarm(plan, mission, tmp_path, smooth=1e-300)
 
 
 @pytest.mark.slow  # plans and tracks (or runs the command line twice): a few seconds
@@ -126,3 +130,28 @@ def test_export_command(tmp_path):
                           "0,a"], capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "--robots must be indices" in res.stderr
     assert json.loads((out / "plan.json").read_text())["mission"]["robot_radius"] == 0.1
+
+
+@pytest.mark.parametrize("spec, named", [
+    ("0-99999999999", "is not a robot index or an increasing range"),  # expanded first: MemoryError (exit 4)
+    ("", "must be indices and ranges"),  # exported every robot
+    ("5-3", "is not a robot index or an increasing range"),  # an empty range, silently nothing
+    ("0,0", "more than once"),
+    ("10", "in [0, 9]"),
+    ("-1", "must be indices"),
+])
+def test_export_robot_lists_are_checked_before_they_are_expanded(spec, named):
+    from groupplan.cli import _robot_list
+
+    assert _robot_list("0,3-4, 9", 10) == [0, 3, 4, 9]
+    with pytest.raises(gp.InputError, match=re.escape(named)):
+        _robot_list(spec, 10)
+
+
+def test_export_altitude_and_yaw_are_checked(tmp_path):
+    mission = gp.missions.load("paper_tunnel")
+    plan = gp.plan(mission)
+    with pytest.raises(gp.InputError, match="z .* must have magnitude <= 1e"):
+        gp.export.crazyswarm(plan, mission, tmp_path, z=1e300)
+    with pytest.raises(gp.InputError, match="yaw .* must be <= 6.28"):
+        gp.export.crazyswarm(plan, mission, tmp_path, yaw=100.0)
