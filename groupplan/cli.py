@@ -17,6 +17,7 @@ loses groupplan's own files from an earlier run first, and ``summary.json`` is w
 """
 
 import argparse
+import contextlib
 import os
 import pathlib
 import sys
@@ -235,7 +236,7 @@ def _finish(summary, report, run, args, out, label):
                for c in report.failed if not c.name.startswith("run_")] if report is not None else []) + \
              ([p.line() for p in run.broken] if run is not None else [])
     if args.json:
-        print(_json(summary))
+        print(_json(summary), file=args.json_stream)
     elif report is not None:
         print(report.table())
     if broken:
@@ -332,7 +333,7 @@ def cmd_execute(args, rep, mission):
                "files": []}
     write_summary(out, summary)
     if args.json:
-        print(_json(summary))
+        print(_json(summary), file=args.json_stream)
     if result.broken:
         raise _Broken(f"{len(result.broken)} promise(s) broken; first: {result.broken[0].line()}")
     if not args.json:
@@ -565,9 +566,15 @@ def main(argv=None):
     else:
         args = build_parser().parse_args(argv)
         rep = _Reporter(getattr(args, "quiet", False) or getattr(args, "json", False))
+        args.json_stream = sys.stdout
 
         def run():
-            return args.run(args, rep)
+            if not getattr(args, "json", False):
+                return args.run(args, rep)
+            # stdout holds the JSON alone: anything else printed there (IPOPT's log, when the
+            # mission asks for it, comes through Python's stdout) goes to stderr
+            with contextlib.redirect_stdout(sys.stderr):
+                return args.run(args, rep)
     try:
         return run()
     except _Broken as exc:

@@ -9,6 +9,8 @@ import sys
 import numpy as np
 import pytest
 
+import groupplan as gp
+
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 PAPER = ROOT / "problems" / "paper_tunnel.toml"
 
@@ -95,6 +97,18 @@ def test_tracking_flags_keep_the_mission_files_limits(cli, tmp_path, flags, name
     assert code == 2, err
     assert err.strip().count("\n") == 0 and named in err
     assert not (tmp_path / "o" / "plan.json").exists()  # refused before planning
+
+
+def test_json_output_is_json_when_the_mission_asks_for_ipopts_log(cli, tmp_path):
+    """IPOPT's log (solver.verbose) went to stdout ahead of the --json summary, which then did not
+    parse; it goes to stderr now."""
+    path = tmp_path / "loud.toml"
+    path.write_text(PAPER.read_text().replace("[solver]", "[solver]\nverbose = true", 1))
+    assert gp.load_problem(path).solver.verbose
+    code, out, err = cli("plan", path, "--out", tmp_path / "o", "--json", "--no-track")
+    assert code == 0, err
+    assert json.loads(out)["plan"]["status"] == "optimal"
+    assert "Ipopt" in err
 
 
 @pytest.mark.slow
