@@ -22,12 +22,14 @@ from .errors import DegenerateConfigurationError, InputError
 from .geometry import ConvexPolygon, Workspace
 
 __all__ = ["Mission", "Target", "Waypoint", "Constraints", "SolverOptions", "TrackingOptions", "BOUNDS",
-           "MAX_ROBOTS", "MAX_INTERVALS", "MAX_WAYPOINTS", "MAX_STEPS", "MAX_ROBOT_STEPS", "IPOPT_OPTIONS"]
+           "MAX_ROBOTS", "MAX_INTERVALS", "MAX_WAYPOINTS", "MIN_HORIZON", "MAX_STEPS", "MAX_ROBOT_STEPS", "IPOPT_OPTIONS"]
 
 #: Documented limits: refused, with the key named, before anything large is allocated.
 MAX_ROBOTS = 10_000_000
 MAX_INTERVALS = 1000
 MAX_WAYPOINTS = 100
+#: The shortest horizon (s): energies grow like 1 / T, and a subnormal T (5e-324) overflowed them.
+MIN_HORIZON = 1e-6
 #: A tracked run may take at most this many integration steps, and robots x steps at most this.
 MAX_STEPS = 1_000_000
 MAX_ROBOT_STEPS = 1_000_000_000
@@ -434,7 +436,7 @@ class Mission(_Frozen):
             raise InputError("horizon: give T (fixed) or T_bounds (free, with cost = 'time'), not both or neither",
                              key="horizon")
         if T is not None:
-            self.T, self.T_bounds = as_real(T, "horizon.T", key="horizon.T", low=0.0, low_open=True, limit=1e6), None
+            self.T, self.T_bounds = as_real(T, "horizon.T", key="horizon.T", low=MIN_HORIZON, limit=1e6), None
             if self.cost == "time":
                 raise InputError("horizon: minimum-time planning needs a free horizon (T_min, T_max)", key="horizon")
             return
@@ -442,8 +444,8 @@ class Mission(_Frozen):
             lo, hi = T_bounds
         except (TypeError, ValueError) as exc:
             raise InputError(f"horizon: T_bounds must be (T_min, T_max); got {T_bounds!r}", key="horizon") from exc
-        lo = as_real(lo, "horizon.T_min", key="horizon.T_min", low=0.0, low_open=True, limit=1e6)
-        hi = as_real(hi, "horizon.T_max", key="horizon.T_max", low=0.0, low_open=True, limit=1e6)
+        lo = as_real(lo, "horizon.T_min", key="horizon.T_min", low=MIN_HORIZON, limit=1e6)
+        hi = as_real(hi, "horizon.T_max", key="horizon.T_max", low=MIN_HORIZON, limit=1e6)
         if not lo < hi:
             raise InputError(f"horizon: T_min must be < T_max; got {lo:g} and {hi:g}", key="horizon")
         if self.cost != "time":
@@ -487,7 +489,18 @@ class Mission(_Frozen):
             if abs(knot - round(knot)) > 1e-9 * max(1.0, knot):
                 raise InputError(f"{name}.t: must fall on a knot: a multiple of T/intervals = {self.T / K:.6g}; "
                                  f"got {wp.t:g}", key=f"{name}.t")
+            if not 1 <= round(knot) <= K - 1:  # a t within rounding of 0 is the start, not a waypoint
+                raise InputError(f"{name}.t: must be a knot strictly between the start and T (a multiple of "
+                                 f"T/intervals = {self.T / K:.6g} from {self.T / K:.6g} to {self.T - self.T / K:.6g}); "
+                                 f"got {wp.t:g}", key=f"{name}.t")
             out.append(wp)
+        seen = {}
+        for wp in out:
+            knot = round(wp.t / self.T * K)
+            if knot in seen:
+                raise InputError(f"{wp.name}.t: {seen[knot]} is at the same time t = {wp.t:g}; give one waypoint "
+                                 f"per instant (a state and a region together are one waypoint)", key=f"{wp.name}.t")
+            seen[knot] = wp.name
         return tuple(sorted(out, key=lambda w: w.t))
 
     def _check_robots(self):

@@ -32,7 +32,8 @@ def test_a_mission_from_numpy_equals_the_one_from_a_file():
 BAD = [
     pytest.param(dict(robots=np.zeros((2, 2))), "robots must have shape", id="too-few-robots"),
     pytest.param(dict(robots=PAPER_Q0 + 1j), "robots must be a numeric", id="complex"),
-    pytest.param(dict(T=0.0), r"horizon\.T must be > 0", id="zero-T"),
+    pytest.param(dict(T=0.0), r"horizon\.T must be >= 1e-06", id="zero-T"),
+    pytest.param(dict(T=5e-324), r"horizon\.T must be >= 1e-06", id="subnormal-T"),  # overflowed the energy
     pytest.param(dict(T=float("nan")), r"horizon\.T must be a finite number", id="nan-T"),
     pytest.param(dict(robot_radius=-1.0), "robot_radius must be >= 0", id="negative-radius"),
     pytest.param(dict(constraints=gp.Constraints(separation=0.1), robot_radius=0.1),
@@ -46,6 +47,11 @@ BAD = [
     pytest.param(dict(solver={"intervals": 40.0}), r"solver\.intervals must be a whole number", id="float-intervals"),
     pytest.param(dict(tracking={"control_period": 1e-9}), r"tracking\.control_period: .*integration steps",
                  id="tiny-period"),
+    # IPOPT used to run on these and answer "probably infeasible" (exit 3)
+    pytest.param(dict(waypoints=[{"t": 1.0, "mu": [6, 0]}, {"t": 1.0, "mu": [8, 0]}]),
+                 r"waypoints\[1\]\.t: waypoints\[0\] is at the same time t = 1", id="waypoints-same-t"),
+    pytest.param(dict(waypoints=[{"t": 1e-12, "mu": [6, 0]}]), r"waypoints\[0\]\.t: must be a knot strictly between",
+                 id="waypoint-at-the-start"),
 ]
 
 

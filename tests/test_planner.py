@@ -371,7 +371,7 @@ def test_library_calls_validate_their_arguments():
     problem = free_space("variance", K=4)
     with pytest.raises(gp.InputError, match="mission must be a groupplan.Mission"):
         gp.plan(None)
-    with pytest.raises(gp.InputError, match=r"horizon\.T must be > 0; got -1"):
+    with pytest.raises(gp.InputError, match=r"horizon\.T must be >= 1e-06; got -1"):
         problem.replace(T=-1.0)
     with pytest.raises(gp.InputError, match="unknown field"):
         problem.replace(horizon=3)
