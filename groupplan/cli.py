@@ -26,7 +26,7 @@ import time
 import numpy as np
 
 from . import __version__
-from .errors import GroupPlanError, InputError, SimulationError, SolverError
+from .errors import GroupPlanError, InputError, SavedResultError, SimulationError, SolverError
 
 EXIT_OK, EXIT_BROKEN, EXIT_INPUT, EXIT_NO_PLAN, EXIT_INTERNAL = 0, 1, 2, 3, 4
 #: Above this many robots, trajectories are written as NPZ instead of CSV.
@@ -293,7 +293,7 @@ def cmd_plan(args, rep):
 def _saved_plan(args, mission):
     from .results import read_plan
 
-    plan, saved = read_plan(args.plan)
+    plan, saved = read_plan(args.plan, check_target=False)  # verify / track report a missed target themselves
     if not plan.success:
         raise InputError(f"{args.plan}: the saved plan has status {plan.status!r}; only a successful plan can be tracked")
     return plan, saved
@@ -397,11 +397,18 @@ def cmd_show(args, rep):
     plan, mission = read_plan(out)
     if args.problem:
         mission = load_problem(args.problem)
+        reason = plan.mismatch(mission)
+        if reason is not None:  # the figures would draw this run in another mission's workspace
+            raise InputError(f"{out}: not a run of {args.problem}: {reason}")
     if mission is None:
         raise InputError(f"{out}/plan.json holds no mission; give --problem")
     if "run.npz" not in summary["files"]:
         raise InputError(f"{out}: no tracked run (plan without --no-track, or run 'groupplan track', first)")
     sim = SimulationResult.from_npz(out / "run.npz")
+    if sim.n_robots != mission.n_robots or sim.robot_ids.size and sim.robot_ids.max() >= mission.n_robots:
+        raise SavedResultError(f"{out / 'run.npz'}: a run of {sim.n_robots} robots (ids up to "
+                               f"{int(sim.robot_ids.max()) if sim.robot_ids.size else 0}); the mission has "
+                               f"{mission.n_robots}")
     passed = summary.get("track", {}).get("passed", True)
     files = write_figures(sim, plan, mission, out, animation=not args.no_animation, passed=passed)
     print(f"figures written to {out}/: {', '.join(files)}")
@@ -433,6 +440,8 @@ def cmd_export(args, rep):
     plan, mission = read_plan(args.plan_dir)
     if mission is None:
         raise InputError(f"{args.plan_dir}: the saved plan holds no mission to export the robots of")
+    if not plan.success:
+        raise InputError(f"{args.plan_dir}: the plan has status {plan.status!r}: only a successful plan is exported")
     if args.smooth is not None and args.format != "crazyswarm":
         raise InputError(f"--smooth: only with --format crazyswarm (the {args.format} knot table is the plan's own "
                          f"straight segments)")

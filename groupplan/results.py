@@ -147,8 +147,11 @@ def write_plan(plan, mission, out):
     return write_json(pathlib.Path(out) / "plan.json", data)
 
 
-def read_plan(path):
-    """``(Plan, Mission)`` from a plan.json (or the folder holding it).
+def read_plan(path, *, check_target=True):
+    """``(Plan, Mission)`` from a plan.json (or the folder holding it), checked against the
+    mission saved with it (:meth:`Plan.mismatch`; with ``check_target`` the plan must also end at
+    that mission's target: ``groupplan verify`` and ``track`` leave that to their own checks,
+    which name it as a broken promise).
 
     Raises
     ------
@@ -170,8 +173,9 @@ def read_plan(path):
         except InputError as exc:
             raise SavedResultError(str(exc)) from exc
     plan = Plan.from_dict(data, source=str(path), q0=mission.q0 if mission is not None else None)
-    if mission is not None and (plan.n_robots != mission.n_robots or plan.abstraction != mission.abstraction):
-        raise SavedResultError(f"{path}: n_robots / abstraction do not match the saved mission")
+    reason = plan.mismatch(mission, target=check_target) if mission is not None else None
+    if reason is not None:  # the saved mission is the plan's own: a mismatch is an edited file
+        raise SavedResultError(f"{path}: the plan and its saved mission disagree: {reason}")
     return plan, mission
 
 
@@ -191,4 +195,8 @@ def read_summary(folder):
             raise SavedResultError(f"{folder}: summary.json lists {name!r}, which groupplan does not write")
         if name in DATA_FILES and not (folder / name).is_file():
             raise SavedResultError(f"{folder}: summary.json lists {name!r}, which is missing: the folder is incomplete")
+    for key in ("plan", "track", "verify", "execute"):
+        if key in data and not isinstance(data[key], dict):
+            raise SavedResultError(f"{folder / 'summary.json'}: {key!r} must be a table of results; got "
+                                   f"{type(data[key]).__name__}")
     return data

@@ -220,20 +220,9 @@ def _check_pair(mission, plan):
         raise InputError(f"plan must be a groupplan.Plan; got {type(plan).__name__}")
     if not plan.success:
         raise InputError(f"plan has status {plan.status!r}: only a successful plan can be tracked")
-    if plan.abstraction != mission.abstraction or plan.n_robots != mission.n_robots:
-        raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction.name!r}; the mission has "
-                         f"{mission.n_robots}, {mission.abstraction.name!r}")
-    if mission.T is not None and abs(plan.T - mission.T) > 1e-9 * mission.T:
-        raise InputError(f"plan reaches its target at t = {plan.T:g}; the mission's horizon is T = {mission.T:g}: the "
-                         f"plan was made for another horizon")
-    if mission.T is None and not mission.T_bounds[0] * (1 - 1e-9) <= plan.T <= mission.T_bounds[1] * (1 + 1e-9):
-        raise InputError(f"plan's horizon T = {plan.T:g} is outside the mission's bounds {list(mission.T_bounds)}")
-    mu0, Sigma0, _ = mission.abstraction.moments(mission.q0)
-    scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
-    if not (np.allclose(plan.mu[0], mu0, atol=1e-9 * scale) and np.allclose(plan.Sigma0, Sigma0, atol=1e-9 * scale)):
-        raise InputError(f"plan starts at mu = {np.round(plan.mu[0], 6).tolist()}, but the mission's robots are at "
-                         f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for "
-                         f"another configuration")
+    reason = plan.mismatch(mission)
+    if reason is not None:
+        raise InputError(reason)
 
 
 def _settings(mission, plan, control_period, dt, gains):

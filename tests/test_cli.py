@@ -307,3 +307,58 @@ def test_no_predict_applies_a_delayed_command_as_received(planned, tmp_path, cli
     assert code == 1 and "target broken" in stdout + stderr
     code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "3", "--out", tmp_path / "predicted")
     assert code == 1 and "target broken" not in stdout + stderr and "separation broken" in stdout + stderr
+
+
+@pytest.fixture(scope="module")
+def tracked(tmp_path_factory):
+    """A tracked paper_tunnel folder (no verification, no figures), made in this process."""
+    from groupplan.cli import main
+
+    out = tmp_path_factory.mktemp("tracked")
+    assert main(["plan", str(PAPER), "--out", str(out), "--no-verify", "--no-figures", "--quiet"]) == 0
+    return out
+
+
+def _edited(src, dst, name, edit):
+    shutil.copytree(src, dst)
+    if name == "plan.json" or name == "summary.json":
+        data = json.loads((dst / name).read_text())
+        edit(data)
+        (dst / name).write_text(json.dumps(data))
+    else:
+        with np.load(dst / name) as z:
+            data = {k: z[k] for k in z.files}
+        edit(data)
+        np.savez(dst / name, **data)
+    return dst
+
+
+@pytest.mark.parametrize("name, edit, commands, named", [
+    ("plan.json", lambda d: d["mission"]["target"].update(mu=[16.0, 0.0]), ("show", "export"),
+     "plan ends at g = [15.0, 0.0"),
+    ("plan.json", lambda d: d.update(cells=[99] * len(d["cells"])), ("show", "export", "track"), "plan's cells"),
+    ("plan.json", lambda d: d.update(zzz=1), ("show", "export"), "Additional properties are not allowed"),
+    ("plan.json", lambda d: d.update(status="infeasible"), ("export",), "only a successful plan"),
+    ("run.npz", lambda d: d.update(robot_ids=d["robot_ids"] + 10**9), ("show",), "'robot_ids' is inconsistent"),
+    ("run.npz", lambda d: d.update(positions=d["positions"][:, :3]), ("show",), "'positions' is inconsistent"),
+    ("run.npz", lambda d: d.update(positions=d["positions"] * np.nan), ("show",), "'positions' is inconsistent"),
+    ("summary.json", lambda d: d.update(track="x"), ("show",), "'track' must be a table"),
+])
+def test_edited_results_are_bad_input_for_every_command(cli, tracked, tmp_path, name, edit, commands, named):
+    """Saved results that were edited (or mixed up) are refused by every command that reads them:
+    exit 2 and one line naming the file and what disagrees. Before, show and export took an edited
+    mission, a plan with cells the mission does not have or an unknown key (exit 0), and a run of
+    other robots crashed show (IndexError, exit 4)."""
+    folder = _edited(tracked, tmp_path / "edited", name, edit)
+    for command in commands:
+        args = {"show": ("show", folder, "--no-animation"), "export": ("export", folder, "--out", tmp_path / "x"),
+                "track": ("track", PAPER, "--plan", folder, "--out", tmp_path / "t", "--no-figures")}[command]
+        code, _, err = cli(*args)
+        assert code == 2, (command, err)
+        assert err.strip().count("\n") == 0 and named in err, (command, err)
+
+
+def test_show_refuses_a_run_of_another_mission(cli, tracked):
+    """show --problem with another mission drew this run in that mission's workspace (exit 0)."""
+    code, _, err = cli("show", tracked, "--problem", ROOT / "problems" / "gather_spread.toml", "--no-animation")
+    assert code == 2 and "not a run of" in err and "plan is for 10 robots" in err

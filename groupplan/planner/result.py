@@ -107,6 +107,40 @@ class Plan:
     def success(self):
         return self.status in SUCCESS
 
+    def mismatch(self, mission, *, target=False):
+        """Why this plan is not a plan of ``mission`` (None if it is one): another number of
+        robots or abstraction, another start (the robots' moments), another horizon, a corridor
+        cell the mission does not have; with ``target``, a successful plan that does not end at
+        the mission's target state (relative 1e-6)."""
+        ab = mission.abstraction
+        if self.abstraction != ab or self.n_robots != mission.n_robots:
+            return (f"plan is for {self.n_robots} robots, {self.abstraction.name!r}; the mission has "
+                    f"{mission.n_robots}, {ab.name!r}")
+        mu0, Sigma0, _ = ab.moments(mission.q0)
+        scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
+        if not (np.allclose(self.mu[0], mu0, atol=1e-9 * scale) and np.allclose(self.Sigma0, Sigma0, atol=1e-9 * scale)):
+            return (f"plan starts at mu = {np.round(self.mu[0], 6).tolist()}, but the mission's robots are at "
+                    f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for another "
+                    f"configuration")
+        if mission.T is not None and abs(self.T - mission.T) > 1e-9 * mission.T:
+            return (f"plan reaches its target at t = {self.T:g}; the mission's horizon is T = {mission.T:g}: the plan "
+                    f"was made for another horizon")
+        if mission.T is None and not mission.T_bounds[0] * (1 - 1e-9) <= self.T <= mission.T_bounds[1] * (1 + 1e-9):
+            return f"plan's horizon T = {self.T:g} is outside the mission's bounds {list(mission.T_bounds)}"
+        cells = np.asarray(self.cells)
+        n_cells = len(mission.workspace.free_cells)
+        if cells.shape != (self.K,) or (cells.size and not (0 <= cells.min() and cells.max() < n_cells)):
+            return (f"plan's cells must give one of the mission's {n_cells} corridor cells for each of its {self.K} "
+                    f"intervals; got {cells.tolist()[:12]}")
+        tgt = mission.target
+        if target and self.success and tgt.has_state:
+            end = ab.pack_spread(self.mu[-1], ab.spread_of(self.Phi[-1] @ self.Sigma0 @ self.Phi[-1].T))
+            want = tgt.vector(ab)
+            if np.linalg.norm(end - want) > 1e-6 * max(1.0, float(np.linalg.norm(want))):
+                return (f"plan ends at g = {np.round(end, 6).tolist()}, not at the mission's target "
+                        f"{np.round(want, 6).tolist()}")
+        return None
+
     @property
     def knot_spacing(self):
         """Smallest time between knots."""

@@ -172,11 +172,18 @@ class SimulationResult:
             raise SavedResultError(f"{path}: incomplete or inconsistent run file (missing or bad field {exc})") from exc
         K = result.t.size - 1
         n = result.abstraction.size
-        checks = [("g", result.g.shape == (K + 1, n)), ("energy", result.energy.shape == (K + 1,)),
+        d, ids = result.abstraction.dim, np.asarray(result.robot_ids)
+        checks = [("t", K >= 1 and bool(np.all(np.diff(result.t) > 0))),
+                  ("g", result.g.shape == (K + 1, n)), ("energy", result.energy.shape == (K + 1,)),
                   ("margin", result.margin.shape == result.step_t.shape),
-                  ("positions", result.positions.ndim == 3 and result.positions.shape[0] == K + 1),
-                  ("q_final", result.q_final.shape == (result.n_robots, result.abstraction.dim))]
+                  ("positions", result.positions.shape == (K + 1, ids.size, d)
+                   and bool(np.isfinite(result.positions).all())),
+                  ("robot_ids", ids.ndim == 1 and ids.dtype.kind in "iu" and np.unique(ids).size == ids.size
+                   and (ids.size == 0 or 0 <= ids.min() and ids.max() < result.n_robots)),
+                  ("q_final", result.q_final.shape == (result.n_robots, d))]
         for name, ok in checks:
             if not ok:
-                raise SavedResultError(f"{path}: field {name!r} has the wrong shape")
+                raise SavedResultError(f"{path}: field {name!r} is inconsistent (its shape, its values, or against "
+                                       f"the other fields: at least two increasing times, one row per recorded robot, "
+                                       f"finite positions, distinct robot ids below n_robots)")
         return result
