@@ -7,11 +7,15 @@ benchmark on a small size once (the tests use it to keep the scripts alive).
 """
 
 import argparse
+import pathlib
 import sys
 import time
 import warnings
 
 import numpy as np
+
+from .errors import InputError
+from .mission import MAX_ROBOTS
 
 __all__ = ["median_time", "bench_law", "bench_plan", "bench_missions", "bench_geodesic", "bench_controller", "main"]
 
@@ -406,18 +410,32 @@ def bench_faults(missions=("paper_tunnel", "s_bend", "obstacle_field"), *, runs=
     return rows, summary
 
 
-def _at_least(low):
-    """An argparse type: a whole number >= low, refused with a one-line message otherwise."""
+def _at_least(low, high=None):
+    """An argparse type: a whole number in [low, high], refused with a one-line message otherwise."""
+    want = f"a whole number >= {low}" + (f" and <= {high:,}" if high is not None else "")
+
     def parse(text):
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}; got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}; got {value}")
+            raise argparse.ArgumentTypeError(f"expected {want}; got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"expected {want}; got {value}")
         return value
 
     return parse
+
+
+def _writable_file(path):
+    """Refuse an output file that cannot be written, before a campaign of minutes runs."""
+    import os
+
+    p = pathlib.Path(path)
+    if p.is_dir():
+        raise InputError(f"--csv {path}: is a directory; give a file name")
+    parent = p.parent if str(p.parent) else pathlib.Path(".")
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise InputError(f"--csv {path}: cannot write there ({parent} is not a writable folder)")
 
 
 def main(argv=None):
@@ -426,17 +444,18 @@ def main(argv=None):
     parser = OneLineParser(prog="groupplan bench", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="which", required=True)
     law = sub.add_parser("law", help="closed-form law vs the QP, and against a numpy copy at large N")
-    law.add_argument("--repeats", type=_at_least(1), default=7, help="timed repeats per size (median)")
-    law.add_argument("--large", type=_at_least(2), default=1_000_000, help="N for the large-N row (default 10^6)")
+    law.add_argument("--repeats", type=_at_least(1, 1000), help="timed repeats per size (median; default 7)")
+    law.add_argument("--large", type=_at_least(2, MAX_ROBOTS), help="N for the large-N row (default 10^6)")
     pl = sub.add_parser("plan", help="planning time against N on an L-corridor with separation")
-    pl.add_argument("--repeats", type=_at_least(1), default=3, help="timed repeats per size (median)")
-    pl.add_argument("--sizes", type=_at_least(2), nargs="+", default=[10, 20, 1000], help="robot counts")
+    pl.add_argument("--repeats", type=_at_least(1, 1000), help="timed repeats per size (median; default 3)")
+    pl.add_argument("--sizes", type=_at_least(3, 10**6), nargs="+", help="robot counts (default 10 20 1000)")
     mi = sub.add_parser("missions", help="first plan and re-solve of every shipped mission, then its tracked run")
-    mi.add_argument("--repeats", type=_at_least(1), default=3, help="timed repeats per mission (median)")
+    mi.add_argument("--repeats", type=_at_least(1, 1000), help="timed repeats per mission (median; default 3)")
     mi.add_argument("names", nargs="*", help="missions (default: every problems/*.toml)")
     sub.add_parser("geodesic", help="free-space plans vs the closed-form geodesic, for growing K")
     fa = sub.add_parser("faults", help="the fault campaign on Dask: open loop vs re-planning, per fault model")
-    fa.add_argument("--runs", type=_at_least(1), default=30, help="seeded runs per mission, fault model and mode")
+    fa.add_argument("--runs", type=_at_least(1, 10_000), help="seeded runs per mission, fault model and mode "
+                                                                "(default 30)")
     fa.add_argument("--missions", nargs="+", default=["paper_tunnel", "s_bend", "obstacle_field"],
                     help="shipped missions (default: paper_tunnel s_bend obstacle_field)")
     fa.add_argument("--scheduler", help="address of a dask.distributed scheduler (default: a LocalCluster)")
@@ -454,6 +473,17 @@ def main(argv=None):
     args = parser.parse_args(argv)
     from . import missions
 
+    if getattr(args, "quick", False):  # --quick sets the sizes and repeats itself: nothing given is ignored
+        given = [f"--{k}" for k in ("large", "sizes", "repeats", "runs") if getattr(args, k, None) is not None]
+        if given:
+            raise InputError(f"{', '.join(given)}: not with --quick (it sets its own sizes and repeats)")
+    defaults = {"law": {"repeats": 7, "large": 1_000_000}, "plan": {"repeats": 3, "sizes": [10, 20, 1000]},
+                "missions": {"repeats": 3}, "faults": {"runs": 30}}
+    for key, value in defaults.get(args.which, {}).items():
+        if getattr(args, key) is None:
+            setattr(args, key, value)
+    if getattr(args, "csv", None):
+        _writable_file(args.csv)
     for name in getattr(args, "missions", None) or getattr(args, "names", None) or ():
         missions.path(name)  # an unknown mission is refused before anything runs
     if args.which == "law":

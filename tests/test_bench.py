@@ -37,6 +37,12 @@ def test_bench_commands_run(which):
     (["faults", "--missions", "paper_tunnel", "nosuch"], "nosuch"),
     (["missions", "nosuch"], "nosuch"),
     (["nosuch"], "which"),
+    # these ran out of memory (exit 4), ran on for minutes, or ran a whole campaign first
+    (["law", "--large", "1000000000000"], "--large"),
+    (["plan", "--sizes", "100000000000"], "--sizes"),
+    (["law", "--quick", "--large", "5"], "--large: not with --quick"),  # --large was silently ignored
+    (["faults", "--quick", "--csv", "/proc/nosuch/rows.csv"], "cannot write there"),
+    (["faults", "--quick", "--csv", "/tmp"], "is a directory"),
 ])
 def test_bad_bench_arguments_are_one_line_and_exit_2(args, named, cli):
     """Refused before anything runs (no cluster started, no mission planned): one line on stderr
