@@ -520,8 +520,8 @@ def build_parser():
     p.add_argument("problem")
     p.add_argument("--plan", help="plan.json (or the folder holding it)")
     p.add_argument("--replan", type=float, metavar="SECONDS",
-                   help="plan, then re-plan every SECONDS from the measured group, dropping lost robots and avoiding "
-                        "stuck ones (no --plan needed)")
+                   help="plan, then re-plan every SECONDS (a whole number of the plan's knot spacing, at most T) from "
+                        "the measured group, dropping lost robots and avoiding stuck ones (no --plan needed)")
     p.add_argument("--buffer", type=float, default=0.0, metavar="M",
                    help="with --replan: plan with M metres more separation and robot diameter (room for noise)")
     p.add_argument("--detect-periods", dest="detect_periods", type=int, default=1, metavar="N",

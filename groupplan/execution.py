@@ -551,8 +551,8 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
     mission : Mission
         With a fixed horizon.
     replan_every : float, optional, keyword-only
-        Seconds between scheduled re-plans (rounded to whole knots of the first plan); None:
-        re-plan only after a detection.
+        Seconds between scheduled re-plans: a whole number of the first plan's knot spacing, at
+        most T (anything else is refused, not rounded); None: re-plan only after a detection.
     faults : Faults, optional, keyword-only
     control_period : float, optional, keyword-only
         Default: the largest <= 0.01 s dividing the knot spacing.
@@ -643,7 +643,15 @@ def _timing(mission, plan, control_period, replan_every, deadline):
         raise InputError(f"control_period = {Tc:g} s must divide the knot spacing {knot_h:g} s (re-plans start on "
                          f"knots): use {control_period_for(plan, min(Tc, knot_h)):g} s or another divisor",
                          key="tracking.control_period")
-    replan_knots = 0 if replan_every is None else max(1, int(round(as_positive(replan_every, "replan_every") / knot_h)))
+    replan_knots = 0
+    if replan_every is not None:  # re-plans start on knots: a period that is not a whole number of them is refused
+        every = as_positive(replan_every, "replan_every")
+        n = every / knot_h
+        if round(n) < 1 or abs(n - round(n)) > 1e-9 * n or every > plan.T * (1 + 1e-9):
+            raise InputError(f"replan_every must be a whole number of the plan's knot spacing {knot_h:g} s, from "
+                             f"{knot_h:g} s to T = {plan.T:g} s (re-plans start on knots); got {every:g}",
+                             key="replan_every")
+        replan_knots = int(round(n))
     if deadline is None:
         deadline = replan_knots * knot_h if replan_knots else knot_h
     elif deadline != math.inf:

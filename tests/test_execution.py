@@ -175,6 +175,12 @@ def test_a_broadcast_that_noise_takes_outside_g_is_ignored_not_a_crash(tunnel):
 def test_execute_validates_its_arguments(tunnel):
     with pytest.raises(gp.InputError, match="replan_every must be > 0"):
         gp.execute(tunnel, replan_every=-1.0)
+    # 1e-9 s was rounded to one knot (0.05 s) and reported as "every 1e-09 s"; 100 s (T = 2)
+    # meant no re-plan at all, silently
+    for bad in (1e-9, 0.07, 100.0):
+        with pytest.raises(gp.InputError, match=r"replan_every must be a whole number of the plan's knot spacing "
+                                                r"0\.05 s, from 0\.05 s to T = 2 s"):
+            gp.execute(tunnel, replan_every=bad)
     with pytest.raises(gp.InputError, match="Detection.periods"):
         gp.Detection(periods=0)
     for bad in (0.0, -0.5, 1.5, float("nan"), "0.1", True):
