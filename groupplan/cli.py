@@ -157,8 +157,10 @@ def _faults(args, n_robots):
         raise InputError(f"--delay must be a whole number of control periods >= 0; got {args.delay}")
     if not args.predict and not args.delay:
         raise InputError("--no-predict applies to a delayed broadcast only: give --delay PERIODS too")
-    return Faults(broadcast_noise=args.noise, delay=args.delay, predict=args.predict, stuck=stuck, stuck_at=args.stuck_at,
-                  dropouts=dropouts, seed=args.seed)
+    if args.seed is not None and args.seed < 0:
+        raise InputError(f"--seed must be a whole number >= 0; got {args.seed}")
+    return Faults(broadcast_noise=args.noise, delay=args.delay, predict=args.predict, stuck=stuck,
+                  stuck_at=args.stuck_at or 0.0, dropouts=dropouts, seed=args.seed or 0)
 
 
 def _gains(args, mission):
@@ -190,13 +192,35 @@ def _check_tracking_args(args, mission):
     from .mission import check_run_budget
 
     _gains(args, mission)
-    _faults(args, mission.n_robots)
+    faults = _faults(args, mission.n_robots)
+    T = mission.T if mission.T is not None else mission.T_bounds[1]
+    pointless = [(args.stuck_at is not None and not args.stuck, "--stuck-at: only with --stuck FRACTION"),
+                 (args.seed is not None and not args.noise, "--seed: only with --noise STD (it seeds the noise)"),
+                 (args.integrator is not None and (args.hold or "velocity") == "velocity",
+                  "--integrator: only with --hold group (robots that hold their velocity move on exact straight "
+                  "lines)")]
+    for given, message in pointless:
+        if given:
+            raise InputError(message)
+    late = [("--stuck-at", faults.stuck_at)] if faults.stuck else []
+    late += [("--dropout", when) for when, _ in faults.dropouts]
+    for flag, when in late:
+        if not 0 <= when < T:
+            raise InputError(f"{flag}: the time {when:g} s must lie in [0, T = {T:g}) (the run ends at T)")
     for name in ("control_period", "dt"):
         value = getattr(args, name, None)
         if value is not None and not value > 0:
             raise InputError(f"--{name.replace('_', '-')} must be a positive number of seconds; got {value}")
-    T = mission.T if mission.T is not None else mission.T_bounds[1]
     check_run_budget(T, mission.n_robots, args.control_period, args.dt)
+
+
+def _tracking_flags(args):
+    """The tracking options given on the command line (their defaults are None, 0 or off)."""
+    flags = {"--control-period": args.control_period, "--dt": args.dt, "--K-mu": args.K_mu, "--k-sigma": args.k_sigma,
+             "--hold": args.hold, "--noise": args.noise, "--delay": args.delay, "--no-predict": not args.predict,
+             "--stuck": args.stuck, "--stuck-at": args.stuck_at, "--dropout": args.dropout,
+             "--integrator": args.integrator, "--seed": args.seed}
+    return [flag for flag, value in flags.items() if value not in (None, 0, 0.0, False, [])]
 
 
 def _plan_summary(plan):
@@ -268,6 +292,10 @@ def cmd_plan(args, rep):
     mission = load_problem(args.problem)
     if not args.no_track:
         _check_tracking_args(args, mission)
+    else:
+        given = _tracking_flags(args)
+        if given:
+            raise InputError(f"{', '.join(given)}: tracking options, not with --no-track")
     out = prepare_folder(args.out)
     rep.say(f"planning {mission.name}: {mission.n_robots} robots, {mission.abstraction.name} abstraction, "
             f"K = {args.intervals or mission.solver.intervals}")
@@ -310,6 +338,7 @@ def cmd_execute(args, rep, mission):
     if not_here:
         raise InputError(f"{', '.join(not_here)}: not with --replan (it plans itself, and its robots hold their "
                          f"velocity over each control period)")
+    _check_tracking_args(args, mission)
     out = prepare_folder(args.out)
     rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
     gains = _gains(args, mission)
@@ -445,10 +474,14 @@ def cmd_export(args, rep):
     if args.smooth is not None and args.format != "crazyswarm":
         raise InputError(f"--smooth: only with --format crazyswarm (the {args.format} knot table is the plan's own "
                          f"straight segments)")
+    flat = [flag for flag, value in (("--z", args.z), ("--yaw", args.yaw)) if value is not None]
+    if flat and args.format != "crazyswarm":
+        raise InputError(f"{', '.join(flat)}: only with --format crazyswarm (the {args.format} knot table is planar)")
     robots = _robot_list(args.robots, mission.n_robots) if args.robots is not None else None
     out = pathlib.Path(args.out)
     if args.format == "crazyswarm":
-        report = export.crazyswarm(plan, mission, out, robots=robots, z=args.z, yaw=args.yaw, smooth=args.smooth)
+        report = export.crazyswarm(plan, mission, out, robots=robots, z=1.0 if args.z is None else args.z,
+                                    yaw=0.0 if args.yaw is None else args.yaw, smooth=args.smooth)
     else:
         path = export.knot_table(plan, mission, out / f"plan_knots.{'npz' if args.format == 'npz' else 'csv'}",
                                  robots=robots)
@@ -481,11 +514,11 @@ def _tracking_options(p):
                    help="apply a delayed broadcast's command as received (default: the robots predict it to their "
                         "own time and evaluate the plan there)")
     g.add_argument("--stuck", type=float, default=0.0, help="fraction of robots that ignore commands")
-    g.add_argument("--stuck-at", dest="stuck_at", type=float, default=0.0, help="when they start to (s)")
+    g.add_argument("--stuck-at", dest="stuck_at", type=float, help="when they start to (s; default 0, with --stuck)")
     g.add_argument("--dropout", action="append", metavar="TIME:FRACTION",
                    help="a fraction of the robots stops reporting at TIME (repeatable)")
     g.add_argument("--integrator", choices=["rk4", "euler"], help="the robots' integrator (group hold; default rk4)")
-    g.add_argument("--seed", type=int, default=0, help="seed of the noise")
+    g.add_argument("--seed", type=int, help="seed of the noise (default 0, with --noise)")
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -554,8 +587,8 @@ def build_parser():
                    help="Crazyswarm polynomial CSVs (one per robot), or the knots as one CSV / NPZ")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--robots", help="robot indices, e.g. 0,3,5-9 (default: all)")
-    p.add_argument("--z", type=float, default=1.0, help="constant altitude [m] (crazyswarm)")
-    p.add_argument("--yaw", type=float, default=0.0, help="constant yaw [rad] (crazyswarm)")
+    p.add_argument("--z", type=float, help="constant altitude [m] (crazyswarm; default 1)")
+    p.add_argument("--yaw", type=float, help="constant yaw [rad] (crazyswarm; default 0)")
     p.add_argument("--smooth", type=float, help="blend the velocity jumps at the knots over +-SMOOTH s (C2), "
                                                 "checked against the free space and the separation")
     p.set_defaults(run=cmd_export)

@@ -59,9 +59,13 @@ def test_track_and_show_reuse_the_saved_plan(planned, tmp_path):
     res = run("track", PAPER, "--plan", out, "--out", tmp_path / "k4", "--K-mu", "4", "--no-animation", "--json")
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["track"]["energy_ratio"] == pytest.approx(1.0, abs=1e-9)
-    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "euler", "--integrator", "euler", "--no-figures",
-              "--json")
-    assert res.returncode == 0 and json.loads(res.stdout)["track"]["energy_ratio"] == pytest.approx(1.0, abs=1e-9)
+    # the integrator matters for robots that hold the group state only: with the default velocity
+    # hold it was accepted and ignored (energy ratio 1 to 1e-9 either way)
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "euler", "--integrator", "euler", "--no-figures")
+    assert res.returncode == 2 and "--integrator: only with --hold group" in res.stderr
+    res = run("track", PAPER, "--plan", out, "--out", tmp_path / "euler", "--hold", "group", "--integrator", "euler",
+              "--no-figures", "--json")
+    assert res.returncode in (0, 1) and json.loads(res.stdout)["track"]["energy_ratio"] == pytest.approx(1.0, abs=1e-2)
     res = run("track", PAPER, "--plan", out, "--out", tmp_path / "drop", "--dropout", "1.0:half", "--no-figures")
     assert res.returncode == 2 and "--dropout must be TIME:FRACTION" in res.stderr
     # a copied folder still works (the mission travels in plan.json), and show redraws the figures
@@ -362,3 +366,24 @@ def test_show_refuses_a_run_of_another_mission(cli, tracked):
     """show --problem with another mission drew this run in that mission's workspace (exit 0)."""
     code, _, err = cli("show", tracked, "--problem", ROOT / "problems" / "gather_spread.toml", "--no-animation")
     assert code == 2 and "not a run of" in err and "plan is for 10 robots" in err
+
+
+@pytest.mark.parametrize("flags, named", [
+    (["--stuck-at", "1.0"], "--stuck-at: only with --stuck"),
+    (["--stuck", "0.2", "--stuck-at", "100"], "--stuck-at: the time 100 s must lie in [0, T = 2)"),
+    (["--dropout", "100:0.2"], "--dropout: the time 100 s must lie in [0, T = 2)"),
+    (["--seed", "3"], "--seed: only with --noise"),
+    (["--noise", "0.1", "--seed", "-1"], "--seed must be a whole number >= 0"),
+    (["--integrator", "euler"], "--integrator: only with --hold group"),
+    (["--noise", "0.1", "--no-track"], "--noise: tracking options, not with --no-track"),
+])
+def test_options_that_would_do_nothing_are_refused(cli, tmp_path, flags, named):
+    """Accepted and ignored before (exit 0): a fault that starts after the run, a seed of no noise,
+    an integrator the velocity hold does not use, noise on a run that is not tracked."""
+    code, _, err = cli("plan", PAPER, "--out", tmp_path / "o", "--no-figures", "--no-verify", *flags)
+    assert code == 2 and named in err and err.strip().count("\n") == 0, err
+
+
+def test_export_refuses_crazyswarm_options_for_a_knot_table(cli, tracked, tmp_path):
+    code, _, err = cli("export", tracked, "--out", tmp_path / "x", "--format", "csv", "--z", "5")
+    assert code == 2 and "--z: only with --format crazyswarm" in err
