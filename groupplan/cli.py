@@ -296,7 +296,7 @@ def cmd_plan(args, rep):
         given = _tracking_flags(args)
         if given:
             raise InputError(f"{', '.join(given)}: tracking options, not with --no-track")
-    out = prepare_folder(args.out)
+    out = prepare_folder(args.out, inputs=(args.problem,))
     rep.say(f"planning {mission.name}: {mission.n_robots} robots, {mission.abstraction.name} abstraction, "
             f"K = {args.intervals or mission.solver.intervals}")
     plan = plan_mission(mission, intervals=args.intervals, progress=rep.iterations("planning"))
@@ -339,7 +339,7 @@ def cmd_execute(args, rep, mission):
         raise InputError(f"{', '.join(not_here)}: not with --replan (it plans itself, and its robots hold their "
                          f"velocity over each control period)")
     _check_tracking_args(args, mission)
-    out = prepare_folder(args.out)
+    out = prepare_folder(args.out, inputs=(args.problem,))
     rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
     gains = _gains(args, mission)
     result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
@@ -387,7 +387,7 @@ def cmd_track(args, rep):
         raise InputError("track needs --plan DIR (a saved plan), or --replan SECONDS to plan and re-plan as it goes")
     _check_tracking_args(args, mission)
     plan, _ = _saved_plan(args, mission)
-    out = prepare_folder(args.out)
+    out = prepare_folder(args.out, inputs=(args.problem,))
     run = _track(mission, plan, args, rep)
     write_plan(plan, mission, out)  # so that the folder is self-contained for 'groupplan show'
     files = ["plan.json", *_outputs(run, plan, mission, out, args, rep)]

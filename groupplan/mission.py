@@ -388,7 +388,7 @@ class Mission(_Frozen):
                  waypoints=(), robot_radius=0.0, cost="energy", T_bounds=None, solver=None, tracking=None,
                  name="mission", description="", robots_spec=None):
         self.name = _text(name, "name", 200)
-        self.description = _text(description, "description", 10_000)
+        self.description = _text(description, "description", 10_000, one_line=False)
         try:
             q0 = as_positions(robots, "robots", dims=(2,))
         except InputError as exc:
@@ -616,11 +616,15 @@ class Mission(_Frozen):
                 f"target={self.target!r}, {self.workspace!r}, {self.constraints!r})")
 
 
-def _text(value, key, limit):
+def _text(value, key, limit, *, one_line=True):
     if not isinstance(value, str):
         raise InputError(f"{key} must be a string; got {type(value).__name__}", key=key)
     if len(value) > limit:
         raise InputError(f"{key}: at most {limit:,} characters (a documented limit); got {len(value):,}", key=key)
+    # a name is printed in messages and on figures: no line breaks or terminal escapes
+    bad = [c for c in value if (ord(c) < 32 and not (c in "\n\r\t" and not one_line)) or ord(c) == 127]
+    if bad:
+        raise InputError(f"{key}: control characters are not allowed ({bad[0]!r}); got {value[:40]!r}", key=key)
     return value
 
 

@@ -195,6 +195,9 @@ def _robot_positions(rob):
         q0 = np.column_stack([xs.ravel(), ys.ravel()]) + np.asarray(gcfg["origin"], float)
         if gcfg.get("jitter", 0) > 0:
             q0 = q0 + np.random.default_rng(rob.get("seed", 0)).uniform(-gcfg["jitter"], gcfg["jitter"], q0.shape)
+        elif "seed" in rob:
+            raise InputError("robots.seed: a grid without jitter has nothing to draw (give robots.grid.jitter, or "
+                             "drop the seed)", key="robots.seed")
         return q0
     rng = np.random.default_rng(rob["seed"])
     n = rob["count"]

@@ -36,9 +36,15 @@ os.umask(_UMASK)
 MAX_RESULT_BYTES = 512 * 1024 * 1024
 
 
-def prepare_folder(out):
-    """Create ``out`` if needed and remove groupplan's own result files from an earlier run."""
+def prepare_folder(out, inputs=()):
+    """Create ``out`` if needed and remove groupplan's own result files from an earlier run;
+    refuse when one of the run's ``inputs`` (a problem file) is such a file."""
     out = pathlib.Path(out)
+    for given in inputs:
+        path = pathlib.Path(given)
+        if path.name in RESULT_FILES and path.resolve().parent == out.resolve():
+            raise InputError(f"{path}: the problem file is named like a result this run writes into {out}/ (it "
+                             f"would be replaced): rename it or choose another --out")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

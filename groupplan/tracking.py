@@ -46,6 +46,9 @@ class Promise:
     count: int = 0
     detail: str = ""
 
+    def __post_init__(self):
+        self.kept = bool(self.kept)  # a numpy comparison's bool_ was written to JSON as 1.0 / 0.0
+
     def line(self):
         """One line: ``free space broken: 10 robots outside, worst -1.07 at t = 1.23 (robot 4 ...)``."""
         if self.kept:
@@ -343,8 +346,9 @@ def promises(mission, result, watch, target_detail=""):
     lost = ~run.present
     out.append(Promise("robots", not lost.any(), -float(lost.sum()), 0.0, math.nan, int(lost.sum()),
                        f"{int(lost.sum())} robots lost (stopped reporting): {np.flatnonzero(lost)[:10].tolist()}"))
-    out.append(Promise("target", result.target_error <= TARGET_TOLERANCE, -result.target_error, -TARGET_TOLERANCE,
-                       float(run.t[-1]), 0, f"missed the target: {target_detail}"))
+    reached = result.target_error <= TARGET_TOLERANCE
+    out.append(Promise("target", reached, -result.target_error, -TARGET_TOLERANCE, float(run.t[-1]), 0,
+                       f"{'reached' if reached else 'missed'} the target: {target_detail}"))
     if mission.waypoints:  # a region waypoint is judged on the recorded robots (all of them up to 1000)
         out.append(waypoint_promise(mission, run.t, run.g, lambda k: run.positions[k]))
     if result.exact:

@@ -387,3 +387,15 @@ def test_options_that_would_do_nothing_are_refused(cli, tmp_path, flags, named):
 def test_export_refuses_crazyswarm_options_for_a_knot_table(cli, tracked, tmp_path):
     code, _, err = cli("export", tracked, "--out", tmp_path / "x", "--format", "csv", "--z", "5")
     assert code == 2 and "--z: only with --format crazyswarm" in err
+
+
+def test_a_problem_file_named_like_a_result_is_not_overwritten(cli, tmp_path):
+    """plan w/plan.json --out w replaced the problem file with the plan, without a word."""
+    folder = tmp_path / "w"
+    folder.mkdir()
+    problem = folder / "plan.json"  # TOML content: load_problem goes by content, not by name
+    problem.write_text(PAPER.read_text())
+    before = problem.read_text()
+    code, _, err = cli("plan", problem, "--out", folder, "--no-track")
+    assert code == 2 and "named like a result" in err
+    assert problem.read_text() == before

@@ -50,6 +50,8 @@ BAD = [
     # IPOPT used to run on these and answer "probably infeasible" (exit 3)
     pytest.param(dict(waypoints=[{"t": 1.0, "mu": [6, 0]}, {"t": 1.0, "mu": [8, 0]}]),
                  r"waypoints\[1\]\.t: waypoints\[0\] is at the same time t = 1", id="waypoints-same-t"),
+    pytest.param(dict(name="tunnel\x1b[2J"), r"name: control characters are not allowed", id="escape-in-name"),
+    pytest.param(dict(name="two\nlines"), r"name: control characters are not allowed", id="newline-in-name"),
     pytest.param(dict(waypoints=[{"t": 1e-12, "mu": [6, 0]}]), r"waypoints\[0\]\.t: must be a knot strictly between",
                  id="waypoint-at-the-start"),
 ]

@@ -65,6 +65,9 @@ BAD = [
     pytest.param(BASE + "\n[constraints]\nseparation = 2.0\ngrouping = 1.0\n", r"constraints: separation \(2\) must be smaller than grouping \(1\)", id="sep-above-grouping"),
     pytest.param(BASE.replace("[robots]\n", "[robots]\ncount = 10\n"), r"robots:", id="positions-and-count"),
     pytest.param("abstraction = ", r"not valid TOML", id="bad-toml"),
+    pytest.param(BASE.replace("positions = [[0, 0], [1, 0], [0, 1], [1, 1.2]]",
+                              "grid = { origin = [0, 0], shape = [2, 2], spacing = 1.0 }\nseed = 3"),
+                 r"robots\.seed: a grid without jitter has nothing to draw", id="seed-without-jitter"),
 ]
 
 

@@ -113,6 +113,17 @@ def test_a_safe_faulty_run_passes(tunnel):
     assert not run.exact and run.tracking_error >= 0.05 - 1e-9  # the fault acts: g starts 0.05 off
 
 
+def test_promises_are_booleans_in_json(tunnel):
+    """The target promise's kept was a numpy bool and the command line's JSON wrote it as 1.0; its
+    detail said "missed the target" when the target was reached."""
+    import json
+
+    mission, plan = tunnel
+    run = gp.track(mission, plan)
+    target = json.loads(json.dumps(run.summary(), default=float))["promises"]["target"]
+    assert target["kept"] is True and target["detail"].startswith("reached the target")
+
+
 def test_lost_robots_are_a_broken_promise(tunnel):
     mission, plan = tunnel
     run = gp.track(mission, plan, faults=gp.Faults(dropouts=((1.0, (2, 5)),)))
