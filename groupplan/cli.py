@@ -131,15 +131,17 @@ def write_figures(sim, plan, mission, out, *, animation=True, passed=True):
 def _faults(args, n_robots):
     from .simulate import Faults
 
-    def spread(frac):
+    def spread(frac, flag):
         count = int(round(frac * n_robots))
+        if count == 0:  # a fault of no robot would run as a clean run and pass
+            raise InputError(f"{flag} {frac:g} of {n_robots} robots is no robot; give at least {0.5 / n_robots:.3g}")
         return tuple(np.unique(np.round(np.linspace(0, n_robots - 1, count)).astype(int)).tolist())
 
     stuck = ()
     if args.stuck:
         if not 0 <= args.stuck < 1:
             raise InputError(f"--stuck must be a fraction in [0, 1); got {args.stuck}")
-        stuck = spread(args.stuck)
+        stuck = spread(args.stuck, "--stuck")
     dropouts = ()
     for spec in args.dropout or ():
         try:
@@ -148,7 +150,11 @@ def _faults(args, n_robots):
             raise InputError(f"--dropout must be TIME:FRACTION (for example 1.0:0.2); got {spec!r}") from exc
         if not 0 < frac < 1:
             raise InputError(f"--dropout fraction must lie in (0, 1); got {frac}")
-        dropouts += ((when, spread(frac)),)
+        dropouts += ((when, spread(frac, "--dropout")),)
+    lost = [i for _, ids in dropouts for i in ids]
+    if len(set(lost)) != len(lost):  # the robots of a fraction are spread evenly: two dropouts overlap
+        raise InputError(f"--dropout: the dropouts {', '.join(args.dropout)} take some robots twice (each takes an "
+                         f"evenly spread fraction); give one dropout per time with the fraction it loses")
     for name in ("noise", "K_mu", "k_sigma", "control_period", "dt"):
         value = getattr(args, name, None)
         if value is not None and not (np.isfinite(value) and value >= 0):

@@ -929,3 +929,31 @@ def test_a_leg_ends_in_a_cell_its_formation_fits_in():
     report = gp.verify(mission, plan, full_state=False)
     for name in ("plan_target", "plan_free_space", "plan_separation"):
         assert report[name].passed, report[name].detail
+
+
+def test_a_given_schedule_is_checked_against_the_corridor():
+    """GroupOCP.solve(schedule=...) took any cells: [2] * 40 (the start is in cell 0) returned an
+    'optimal' plan whose first interval flies through the wall (knot 0 is no variable, so no row
+    kept interval 0 in its cell); 0.7 was truncated to cell 0; strings were a raw ValueError."""
+    mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    ocp = gp.GroupOCP(mission)
+    plan = ocp.solve()
+    for bad, named in (([2] * 40, "does not hold the start"), ([0.7] * 40, "whole cell index"),
+                       (["a"] * 40, "whole cell index"), ([0] * 39, "for each of the 40 intervals"),
+                       ([0] * 20 + [2] * 20, "which do not overlap")):
+        with pytest.raises(gp.InputError, match=named):
+            ocp.solve(schedule=bad)
+    again = ocp.solve(schedule=plan.cells.tolist())
+    assert again.energy == pytest.approx(plan.energy, rel=1e-9)
+
+
+def test_a_minimum_time_plan_at_its_lower_bound_is_tracked():
+    """With T_min binding IPOPT's T sits below T_min by its bound tolerance (4.9e-8 relative at
+    T_min = 4.999); the horizon checks took 1e-9 and refused to track the plan (exit 2)."""
+    base = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    mission = base.replace(T=None, T_bounds=(3.0, 5.0), cost="time",
+                           constraints={**base.constraints.to_dict(), "max_speed": 8.0})
+    plan = gp.plan(mission)
+    assert plan.T == pytest.approx(3.0, rel=1e-6)
+    assert plan.mismatch(mission) is None
+    assert gp.verify(mission, plan, full_state=False)["plan_horizon"].passed

@@ -230,10 +230,7 @@ class GroupOCP:
         fits = precheck.check_states(mission, st, enclosure)
         cell_of, mu_w = self._schedule(mission, st, first, fits)
         if schedule is not None:
-            fixed = np.asarray(schedule, dtype=int)
-            if fixed.shape != (self.K,) or fixed.min() < 0 or fixed.max() >= len(mission.workspace.free_cells):
-                raise InputError(f"schedule must give a cell index for each of the {self.K} intervals; got {schedule!r}")
-            cell_of = fixed
+            cell_of = self._given_schedule(mission, st, enclosure, schedule)
         slots = self._pair_slots(mission, st)
         key = (tuple(cell_of.tolist()), enclosure.name, enclosure.slots, slots, mission.T is None,
                self._state_kinds(mission))
@@ -255,6 +252,28 @@ class GroupOCP:
             warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
                           f"margins are in plan.margins", stacklevel=2)
         return result
+
+    def _given_schedule(self, mission, st, enclosure, schedule):
+        """A caller's cell schedule, checked: whole cell indices, one per interval, each change of
+        cell between two that overlap, starting in a cell that holds the start set (knot 0 is no
+        variable: nothing else would keep the first interval in it)."""
+        n = len(mission.workspace.free_cells)
+        items = list(schedule) if isinstance(schedule, (list, tuple, np.ndarray)) else None
+        if items is None or len(items) != self.K or not all(
+                isinstance(c, (int, np.integer)) and not isinstance(c, bool) and 0 <= c < n for c in items):
+            raise InputError(f"schedule must give a whole cell index in [0, {n - 1}] for each of the {self.K} "
+                             f"intervals; got {str(schedule)[:80]}")
+        cells = np.asarray(items, dtype=int)
+        free = mission.workspace.free_cells
+        for j in np.flatnonzero(cells[1:] != cells[:-1]):
+            if free[cells[j]].intersection_centroid(free[cells[j + 1]])[0] is None:
+                raise InputError(f"schedule: intervals {j} and {j + 1} are in cells {cells[j]} and {cells[j + 1]}, "
+                                 f"which do not overlap (the group passes from one cell to the next at a knot in both)")
+        excess = precheck.start_excess(mission, st, enclosure, int(cells[0]))
+        if excess > mission.workspace.tolerance:
+            raise InputError(f"schedule: the first interval's cell {cells[0]} does not hold the start (the robots' set "
+                             f"leaves it by {excess:.4g})")
+        return cells
 
     def _enclosure(self, mission, st):
         """The enclosing set. A built program's hull slots are reused by a new start: a hull with

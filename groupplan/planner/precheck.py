@@ -153,6 +153,12 @@ def fitting_cells(mission, start, enclosure, state, what):
         f"{best_obs[name]:.4g} too close (robot radius {r:g} included); move the mean or reduce the spread")
 
 
+def start_excess(mission, start, enclosure, cell):
+    """How far the start set leaves corridor cell ``cell`` (<= the tolerance: it holds it)."""
+    pts = enclosure.numeric_points(start.mu0, np.eye(2), start)
+    return cell_excess(pts, mission.workspace.free_cells[cell], mission.robot_radius)
+
+
 def start_cell(mission, start, enclosure):
     """The first cell (in chain order) that holds the start set; raises naming what to do."""
     ws, r = mission.workspace, mission.robot_radius

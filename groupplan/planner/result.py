@@ -125,7 +125,8 @@ class Plan:
         if mission.T is not None and abs(self.T - mission.T) > 1e-9 * mission.T:
             return (f"plan reaches its target at t = {self.T:g}; the mission's horizon is T = {mission.T:g}: the plan "
                     f"was made for another horizon")
-        if mission.T is None and not mission.T_bounds[0] * (1 - 1e-9) <= self.T <= mission.T_bounds[1] * (1 + 1e-9):
+        # a free horizon at its bound is IPOPT's, within its bound tolerance (1e-8 relative)
+        if mission.T is None and not mission.T_bounds[0] * (1 - 1e-6) <= self.T <= mission.T_bounds[1] * (1 + 1e-6):
             return f"plan's horizon T = {self.T:g} is outside the mission's bounds {list(mission.T_bounds)}"
         cells = np.asarray(self.cells)
         n_cells = len(mission.workspace.free_cells)
