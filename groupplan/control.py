@@ -192,9 +192,9 @@ def qp_velocity(q: ArrayLike, g_dot: ArrayLike, abstraction: "Abstraction | str"
 
     An independent check of :func:`decoupled_velocity`, solved with cvxpy. OSQP's default
     tolerances (1e-3) are far too loose for a cross-check: they are tightened to ``tol`` and the
-    solution is polished (an exact solve of the KKT system on the active set). The constraint
-    rows are scaled by N, which leaves the solution unchanged and keeps the problem well scaled
-    for any N.
+    solution is polished (an exact solve of the KKT system on the active set). Each constraint
+    row is divided by its norm and the unknowns by the size of the right-hand side, which leaves
+    the solution unchanged and keeps the problem of order one for any N and any unit of length.
 
     Parameters
     ----------
@@ -218,9 +218,19 @@ def qp_velocity(q: ArrayLike, g_dot: ArrayLike, abstraction: "Abstraction | str"
     ab = as_abstraction(abstraction, q.shape[1])
     n_rob, d = q.shape
     g_dot = as_vector(g_dot, ab.size, "g_dot")
-    J = ab.jacobian(q) * n_rob
+    # each row divided by its norm and the velocities by the size of the right-hand side: the
+    # same solution, and a problem of order one at any N and any unit (at 1e-6 m the covariance
+    # rows were of order 1e-6 and OSQP called the QP infeasible)
+    J = ab.jacobian(q)
+    norms = np.linalg.norm(J, axis=1)
+    norms[norms == 0] = 1.0
+    J, rhs = J / norms[:, None], g_dot / norms
+    scale = float(np.abs(rhs).max())
+    if scale == 0.0:
+        zero = np.zeros((n_rob, d))
+        return (zero, {"status": "optimal", "solver": solver, "solve_time": 0.0}) if return_info else zero
     u = cp.Variable(n_rob * d)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(u)), [J @ u == g_dot * n_rob])
+    prob = cp.Problem(cp.Minimize(cp.sum_squares(u)), [J @ u == rhs / scale])
     if solver == "OSQP":
         opts = dict(eps_abs=tol, eps_rel=tol, max_iter=200_000, **_osqp_polish_option())
     else:
@@ -231,7 +241,7 @@ def qp_velocity(q: ArrayLike, g_dot: ArrayLike, abstraction: "Abstraction | str"
         raise SolverError(f"QP cross-check: {solver} failed ({exc}); try solver='CLARABEL'") from exc
     if prob.status != cp.OPTIMAL or u.value is None:
         raise SolverError(f"QP cross-check: {solver} returned status {prob.status!r}, expected 'optimal'")
-    sol = u.value.reshape(n_rob, d)
+    sol = scale * u.value.reshape(n_rob, d)
     if return_info:
         return sol, {"status": prob.status, "solver": solver, "solve_time": prob.solver_stats.solve_time}
     return sol

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .control import decoupled_velocity, qp_velocity, robot_energy
-from .errors import InputError
+from .errors import InputError, SolverError
 from .fullstate import FULL_STATE_MAX_ROBOTS, full_state_optimum
 from .mission import Mission
 from .pairs import BRUTE_FORCE_ROBOTS, all_pairs_minimum, closest_pairs
@@ -303,14 +303,18 @@ def _qp_check(mission, configs, qp_tolerance, say):
     worst_u = worst_e = worst_clar = 0.0
     t0 = time.perf_counter()
     moving = [(lbl, q, g) for lbl, q, g in configs if np.any(g)]
-    for _label, q, g_dot in moving:
-        u = decoupled_velocity(q, g_dot, ab)
-        u_qp = qp_velocity(q, g_dot, ab)
-        worst_u = max(worst_u, _rel(u, u_qp))
-        e_cf = robot_energy(ab.group_state(q), g_dot)
-        worst_e = max(worst_e, abs(np.sum(u_qp**2) - e_cf) / e_cf)
-    for _label, q, g_dot in moving[:: max(1, len(moving) // 4)]:
-        worst_clar = max(worst_clar, _rel(decoupled_velocity(q, g_dot, ab), qp_velocity(q, g_dot, ab, solver="CLARABEL")))
+    try:
+        for _label, q, g_dot in moving:
+            u = decoupled_velocity(q, g_dot, ab)
+            u_qp = qp_velocity(q, g_dot, ab)
+            worst_u = max(worst_u, _rel(u, u_qp))
+            e_cf = robot_energy(ab.group_state(q), g_dot)
+            worst_e = max(worst_e, abs(np.sum(u_qp**2) - e_cf) / e_cf)
+        for _label, q, g_dot in moving[:: max(1, len(moving) // 4)]:
+            worst_clar = max(worst_clar, _rel(decoupled_velocity(q, g_dot, ab),
+                                              qp_velocity(q, g_dot, ab, solver="CLARABEL")))
+    except SolverError as exc:  # the reference failed: the check did not pass (and there is a plan)
+        return Check("qp_vs_closed_form", np.nan, qp_tolerance, False, f"the QP reference failed: {exc}")
     worst = max(worst_u, worst_e, worst_clar)
     return Check("qp_vs_closed_form", worst, qp_tolerance, worst <= qp_tolerance,
                  f"{len(moving)} configurations; OSQP velocities {worst_u:.1e}, energy {worst_e:.1e}, Clarabel "

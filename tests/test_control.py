@@ -238,3 +238,20 @@ def test_realised_group_velocity_is_the_command():
     J = gp.jacobian(q)
     assert rel(gp.group_velocity(q, u), g_dot) <= 1e-12
     assert rel(J @ u.ravel(), g_dot) <= 1e-12
+
+
+@pytest.mark.parametrize("abstraction", ["covariance", "variance"])
+@pytest.mark.parametrize("scale", [1e-6, 1.0, 1e4])
+def test_the_qp_reference_is_unit_free(abstraction, scale, paper_q0):
+    """The paper's robots in micrometres, metres and tens of kilometres, g_dot of matching units
+    (a length per second for the mean, a length squared for the spread): the QP (OSQP, Clarabel)
+    equals the closed form to 1e-12 relative at every scale. At 1e-6 OSQP called the QP
+    infeasible (rows of order 1e-6), and verify then exited 3, "no plan", after a plan."""
+    rng = np.random.default_rng(5)
+    q = paper_q0 * scale
+    n = 5 if abstraction == "covariance" else 3
+    g_dot = rng.normal(size=n) * np.r_[scale, scale, [scale**2] * (n - 2)]
+    u = gp.decoupled_velocity(q, g_dot, abstraction)
+    for solver in ("OSQP", "CLARABEL"):
+        u_qp = gp.qp_velocity(q, g_dot, abstraction, solver=solver)
+        assert np.linalg.norm(u_qp - u) <= 1e-12 * np.linalg.norm(u)
