@@ -23,7 +23,11 @@ def check_choice(value, choices, name):
 
 def as_float_array(x, name, *, key=None):
     """``x`` as a float ndarray; complex, object and string input are refused, not truncated."""
-    arr = np.asarray(x)
+    try:
+        arr = np.asarray(x)
+    except ValueError as exc:  # ragged nested lists
+        raise InputError(f"{name} must be a rectangular array of numbers; got rows of different lengths",
+                         key=key) from exc
     if arr.dtype.kind == "c":
         raise InputError(f"{name} must be real; got complex values (imaginary parts are not dropped silently)",
                          key=key)

@@ -583,6 +583,11 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
     detection = detection if detection is not None else Detection()
     gains = gains if gains is not None else Gains(mission.tracking.K_mu, mission.tracking.k_sigma,
                                                   abstraction=mission.abstraction)
+    for name, value, kind in (("faults", faults, Faults), ("detection", detection, Detection), ("gains", gains, Gains)):
+        if not isinstance(value, kind):  # checked before the first plan, not at the first use
+            raise InputError(f"{name} must be a groupplan.{kind.__name__}; got {type(value).__name__}")
+    faults.check_times(mission.T)
+    faults.checked(mission.n_robots, 2)
     as_positive(buffer, "buffer", allow_zero=True)
     if estimator is not None and not isinstance(estimator, Estimator):
         raise InputError(f"estimator must be a groupplan.Estimator; got {type(estimator).__name__}")

@@ -165,6 +165,19 @@ def check_smoothed(plan, mission, ids, durations, coefs, half_width, samples_per
     return dev, accel, clearance, closest
 
 
+def _check_inputs(plan, mission):
+    from .mission import Mission
+    from .planner import Plan
+
+    if not isinstance(plan, Plan):
+        raise InputError(f"plan must be a groupplan.Plan; got {type(plan).__name__}")
+    if not isinstance(mission, Mission):
+        raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
+    reason = plan.mismatch(mission)
+    if reason is not None:
+        raise InputError(reason)
+
+
 def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
     """Write one Crazyswarm trajectory CSV per robot into folder ``out``.
 
@@ -189,7 +202,12 @@ def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
     """
     from .results import write_atomic
 
+    _check_inputs(plan, mission)
+    if not isinstance(out, (str, pathlib.Path)):
+        raise InputError(f"out must be a folder path; got {type(out).__name__}")
     out = pathlib.Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: not a folder (the export writes one file per robot into it)")
     out.mkdir(parents=True, exist_ok=True)
     from ._validate import as_real
 
@@ -224,7 +242,12 @@ def knot_table(plan, mission, path, *, robots=None):
     in .npz (large N)."""
     from .results import write_atomic
 
+    _check_inputs(plan, mission)
+    if not isinstance(path, (str, pathlib.Path)):
+        raise InputError(f"path must be a file path; got {type(path).__name__}")
     path = pathlib.Path(path)
+    if path.is_dir():
+        raise InputError(f"{path}: a folder; give the file to write (.csv, or .npz for large N)")
     path.parent.mkdir(parents=True, exist_ok=True)
     knots = plan.knot_positions(mission.q0)
     vel = np.concatenate([plan.robot_velocities(plan.times[:-1], mission.q0), np.zeros((1,) + knots.shape[1:])])

@@ -196,6 +196,8 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
     _check_pair(mission, plan)
     Tc, step, gains = _settings(mission, plan, control_period, dt, gains)
     faults = faults if faults is not None else Faults()
+    if isinstance(faults, Faults):
+        faults.check_times(plan.T)
     n_per = int(math.ceil(plan.T / Tc - 1e-9))
     watch = _watch(mission)
     bound = mission.constraints.bound

@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validate import as_real, as_whole
 from .control import decoupled_velocity, qp_velocity, robot_energy
 from .errors import InputError, SolverError
 from .fullstate import FULL_STATE_MAX_ROBOTS, full_state_optimum
@@ -482,6 +483,14 @@ def verify(mission: Mission, plan: Plan, run=None, *, samples: int = 8, full_sta
     if plan.n_robots != mission.n_robots or plan.abstraction != mission.abstraction:
         raise InputError(f"plan is for {plan.n_robots} robots, {plan.abstraction.name!r}; the mission has "
                          f"{mission.n_robots}, {mission.abstraction.name!r}")
+    from .tracking import TrackResult
+
+    if run is not None and not isinstance(run, TrackResult):
+        raise InputError(f"run must be a groupplan.TrackResult (from groupplan.track); got {type(run).__name__}")
+    if run is not None and (run.plan_energy != plan.energy or run.simulation.t[-1] < plan.T * (1 - 1e-9)):
+        raise InputError("run is not a run of this plan (its planned energy or its length differ)")
+    as_whole(samples, "samples", low=1, high=10_000)
+    as_real(qp_tolerance, "qp_tolerance", low=0.0, low_open=True, high=1e-2)
     say = progress or (lambda msg: None)
     say("the plan against the mission")
     checks = [check_horizon(mission, plan), check_target(mission, plan), check_free_space(mission, plan),

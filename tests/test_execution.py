@@ -437,3 +437,15 @@ def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
     run._replan(0.0, "detection")
     entry = run.replans[-1]
     assert entry["status"] == "infeasible" and "must stay >= 0.207" in entry["error"], entry
+
+
+def test_wrong_argument_types_are_named_before_planning(tunnel):
+    """A dict for faults or detection and a tuple for gains were AttributeErrors (after the first
+    plan, for the gains); a fault after the run's end passed as a clean run."""
+    for kwargs, named in ((dict(detection={"periods": 2}), "detection must be a groupplan.Detection"),
+                          (dict(faults={"stuck": [1]}), "faults must be a groupplan.Faults"),
+                          (dict(gains=(2, 2)), "gains must be a groupplan.Gains"),
+                          (dict(faults=gp.Faults(stuck=(1,), stuck_at=100.0)), "at or after the end of the run"),
+                          (dict(faults=gp.Faults(broadcast_noise=0.01, seed=-1)), "faults.seed must be a whole number")):
+        with pytest.raises(gp.InputError, match=named):
+            gp.execute(tunnel, replan_every=0.25, **kwargs)

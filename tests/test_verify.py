@@ -245,3 +245,19 @@ def test_a_plan_below_the_eigenvalue_floor_fails_plan_degeneracy(gather):
     q = plan.robot_positions([t], mission.q0)[0]
     own = np.linalg.eigvalsh(np.cov(q.T, bias=True))[0]  # the robots' own covariance (1/N)
     assert check.value == pytest.approx(own, rel=1e-9)
+
+
+def test_verify_and_export_name_bad_arguments(gather, tmp_path):
+    """Raw AttributeError / TypeError / ValueError before; now InputErrors naming the argument."""
+    mission, plan = gather
+    for kwargs, named in ((dict(samples=-1), "samples must be >= 1"), (dict(run="x"), "run must be a groupplan.TrackResult"),
+                          (dict(qp_tolerance=float("nan")), "qp_tolerance must be a finite number")):
+        with pytest.raises(gp.InputError, match=named):
+            gp.verify(mission, plan, full_state=False, **kwargs)
+    with pytest.raises(gp.InputError, match="plan must be a groupplan.Plan"):
+        gp.export.crazyswarm(None, mission, tmp_path / "cs")
+    (tmp_path / "a_file").write_text("")
+    with pytest.raises(gp.InputError, match="not a folder"):
+        gp.export.crazyswarm(plan, mission, tmp_path / "a_file")
+    with pytest.raises(gp.InputError, match="a folder; give the file"):
+        gp.export.knot_table(plan, mission, tmp_path)

@@ -58,6 +58,16 @@ class Faults:
         return bool(self.broadcast_noise or self.delay or len(self.stuck) or len(self.dropouts)
                     or self.initial_offset is not None or self.initial_scale != 1.0)
 
+    def check_times(self, T):
+        """Refuse a fault that starts at or after the run's end T (it would never happen, and
+        the run would pass as a clean one)."""
+        late = ([("faults.stuck_at", self.stuck_at)] if len(self.stuck) else []) + \
+            [(f"faults.dropouts[{k}] time", entry[0]) for k, entry in enumerate(self.dropouts)
+             if isinstance(entry, (list, tuple)) and len(entry) == 2]
+        for name, when in late:
+            if isinstance(when, (int, float, np.integer, np.floating)) and not isinstance(when, bool) and when >= T:
+                raise InputError(f"{name}: {when:g} s is at or after the end of the run (T = {T:g} s)")
+
     def checked(self, n_robots, d):
         """``(stuck mask (N,), dropouts [(time, ids)] sorted)``, validating every field."""
         as_positive(self.broadcast_noise, "faults.broadcast_noise", allow_zero=True)
@@ -67,8 +77,8 @@ class Faults:
             raise InputError(f"faults.predict must be true or false; got {self.predict!r}")
         as_positive(self.initial_scale, "faults.initial_scale")
         as_positive(self.stuck_at, "faults.stuck_at", allow_zero=True)
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise InputError(f"faults.seed must be a whole number; got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise InputError(f"faults.seed must be a whole number >= 0; got {self.seed!r}")
         for name in ("stuck", "dropouts"):
             if not isinstance(getattr(self, name), (list, tuple, range, np.ndarray)):
                 raise InputError(f"faults.{name} must be a sequence; got {getattr(self, name)!r}")
