@@ -379,8 +379,14 @@ class Workspace:
 
     @property
     def extent(self):
-        """Largest side of the bounds: the length scale of every tolerance."""
-        return self.bounds.extent
+        """Largest side of the free space's bounding box (the cells clipped to the bounds, or the
+        bounds without a corridor): the length scale of every tolerance and of the planner's
+        unit. Not the bounds' own size: bounds 10^5 m wide around a 24 m corridor changed the
+        plan (2.6 % more energy at 10^5, no plan at 10^6)."""
+        if getattr(self, "_extent", None) is None:
+            V = np.vstack([c.vertices for c in self.free_cells])
+            self._extent = float(np.ptp(V, axis=0).max())
+        return self._extent
 
     @property
     def tolerance(self):

@@ -957,3 +957,16 @@ def test_a_minimum_time_plan_at_its_lower_bound_is_tracked():
     assert plan.T == pytest.approx(3.0, rel=1e-6)
     assert plan.mismatch(mission) is None
     assert gp.verify(mission, plan, full_state=False)["plan_horizon"].passed
+
+
+def test_bounds_far_outside_the_corridor_change_nothing():
+    """The free space is the corridor's cells clipped to the bounds: bounds 10^6 m wide around
+    paper_tunnel's 24 m corridor leave it unchanged, so the plan must be the same (relative 1e-9).
+    The planner's unit of length and every tolerance came from the bounds' size: 2.6 % more
+    energy at 10^5, no plan at 10^6."""
+    base = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    ws = base.workspace
+    wide = gp.Workspace(bounds=[[-1e6, 1e6], [-1e6, 1e6]], corridor=[c.vertices for c in ws.cells])
+    assert wide.extent == ws.extent
+    plan = gp.plan(base.replace(workspace=wide))
+    assert plan.energy == pytest.approx(gp.plan(base).energy, rel=1e-9)
