@@ -24,7 +24,7 @@ import numpy as np
 from .errors import InputError
 from .pairs import interval_minimum
 from .planner.nlp import NLP
-from .planner.ocp import length_unit
+from .planner.ocp import length_unit, mission_spread
 
 __all__ = ["full_state_optimum", "FULL_STATE_MAX_ROBOTS"]
 
@@ -205,7 +205,7 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
     # the planner's unit of length and the horizon), so that a mission and its time-scaled copy
     # are the same program (by length alone, T = 0.2 gave an objective 10x paper_tunnel's and
     # IPOPT stopped at "search direction too small" short of tol)
-    L = length_unit(mission.workspace.extent)
+    L = length_unit(mission.workspace.extent, mission_spread(mission))
     for rnd in range(max(1, rounds)):
         schedule = _cell_schedule(mission, knots)
         nlp, energy, _ = _build(mission, K, T, schedule, pairs, constrained, L)

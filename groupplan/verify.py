@@ -406,9 +406,11 @@ def _full_state_checks(mission, plan, say):
         rel_w2 = abs(full["energy"] - w2) / w2
         rel_group = abs(group_free.energy - full["energy"]) / full["energy"]
         worst = max(rel_w2, rel_group)
-        out.append(Check("full_state_free", worst, 1e-6, worst <= 1e-6 and full["success"],
+        failed = "" if group_free.success else f" (the open-space group plan failed: {group_free.ipopt_status})"
+        failed += "" if full["success"] else f" (the full-state solve failed: {full['status']})"
+        out.append(Check("full_state_free", worst, 1e-6, worst <= 1e-6 and full["success"] and group_free.success,
                          f"N = {mission.n_robots}: full-state {full['energy']:.6f}, group plan {group_free.energy:.6f}, "
-                         f"N W2^2/T {w2:.6f}; solve {full['solve_time']:.2f} s vs {t_group:.2f} s",
+                         f"N W2^2/T {w2:.6f}; solve {full['solve_time']:.2f} s vs {t_group:.2f} s{failed}",
                          {"full_state_energy": full["energy"], "group_energy": group_free.energy, "geodesic_energy": w2}))
     ws, c = mission.workspace, mission.constraints
     if ws.cells or ws.obstacles or c.separation is not None or c.max_speed is not None or mission.waypoints:

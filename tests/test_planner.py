@@ -970,3 +970,18 @@ def test_bounds_far_outside_the_corridor_change_nothing():
     assert wide.extent == ws.extent
     plan = gp.plan(base.replace(workspace=wide))
     assert plan.energy == pytest.approx(gp.plan(base).energy, rel=1e-9)
+
+
+@pytest.mark.parametrize("half_width", [10.0, 55.0, 1000.0])
+def test_a_small_formation_in_a_large_field_is_the_geodesic(half_width):
+    """Five robots 0.7 m across, free space of growing size: the plan is the closed-form
+    geodesic (N W2^2 / T, sec. 4) at every size, relative 1e-7 (IPOPT's tol 1e-8). The planner's
+    unit followed the field alone (10 m at 110 m): the formation's non-degeneracy rows were of
+    order 1e-6 and IPOPT called the geodesic infeasible (exit 3), and verify's open-space
+    reference failed the same way (full_state_free, exit 1)."""
+    q = np.array([[0.0, 0.0], [1.0, 0.2], [0.3, 1.0], [-0.6, 0.7], [0.5, -0.8]])
+    mission = gp.Mission(q, gp.Target(mu=[10.0, 0.0], Sigma=0.4 * np.eye(2)), 4.0,
+                         gp.Workspace(bounds=[[-half_width, half_width + 10], [-half_width, half_width]]))
+    plan = gp.plan(mission)
+    w2 = gp.geodesic_energy(mission.g0, mission.target.vector(mission.abstraction), 4.0, 5, 2, mission.abstraction)
+    assert plan.energy == pytest.approx(w2, rel=1e-7)

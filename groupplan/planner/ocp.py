@@ -162,7 +162,7 @@ class GroupOCP:
             self.knot_of[wp.name] = int(round(knot))
         self.obstacles = mission.workspace.obstacles
         self.lines = ObstacleLines(self.obstacles, self.K)
-        self.unit = length_unit(mission.workspace.extent)
+        self.unit = length_unit(mission.workspace.extent, mission_spread(mission))
         self.enclosure = None
         self._compiled = None
         self._key = None
@@ -919,11 +919,22 @@ def _refused(plan):
     return plan.status == "infeasible" or (plan.status == "failed" and "failure" in plan.info)
 
 
-def length_unit(extent):
-    """The program's unit of length: the power of ten nearest extent / 20, so that a workspace
-    of a few metres to a few tens (every shipped mission) is planned in metres and the same
-    mission in millimetres or kilometres is the same program to IPOPT."""
-    return 10.0 ** round(math.log10(extent / 20.0)) if extent > 0 else 1.0
+def length_unit(extent, spread=math.inf):
+    """The program's unit of length: the power of ten nearest the smaller of extent / 20 and the
+    start formation's size ``spread``, so that a workspace of a few metres to a few tens with a
+    formation of metres (every shipped mission) is planned in metres and the same mission in
+    millimetres or kilometres is the same program to IPOPT. The formation counts because the
+    spread rows go with its square and fourth power: 5 robots 0.7 m across in a 110 m field
+    were planned in units of 10 m, their non-degeneracy rows of order 1e-6, and IPOPT called the
+    free-space geodesic infeasible."""
+    scale = min(extent / 20.0, spread)
+    return 10.0 ** round(math.log10(scale)) if 0 < scale < math.inf else 1.0
+
+
+def mission_spread(mission):
+    """The start formation's size: sqrt(trace Sigma_0) of the mission's robots."""
+    q = mission.q0
+    return float(np.sqrt(np.sum(np.var(q, axis=0))))
 
 
 def _state_of(mission, name):
