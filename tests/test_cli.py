@@ -401,3 +401,25 @@ def test_a_problem_file_named_like_a_result_is_not_overwritten(cli, tmp_path):
     code, _, err = cli("plan", problem, "--out", folder, "--no-track")
     assert code == 2 and "named like a result" in err
     assert problem.read_text() == before
+
+
+def _rotated(d):
+    """Every map but the first turned by 10 degrees, the energy recomputed (self-consistent)."""
+    from groupplan.planner import exact_energy
+
+    c, s = np.cos(0.17), np.sin(0.17)
+    Phi = np.array(d["Phi"])
+    Phi[1:] = np.array([[c, -s], [s, c]]) @ Phi[1:]
+    d["Phi"] = Phi.tolist()
+    d["energy"] = exact_energy(np.array(d["times"]), np.array(d["mu"]), Phi, np.array(d["Sigma0"]), d["n_robots"])
+
+
+@pytest.mark.parametrize("edit, named", [
+    (_rotated, "is not symmetric positive definite"),  # the run then broke the separation (exit 1)
+    # a variance plan stretched along x at one knot (symmetric step maps, but no longer phi I)
+    (lambda d: d["Phi"][5][0].__setitem__(0, 1.01 * d["Phi"][5][0][0]), "a scale times the identity"),
+])
+def test_a_plan_the_law_cannot_realise_is_refused_on_load(cli, tracked, tmp_path, edit, named):
+    folder = _edited(tracked, tmp_path / "edited", "plan.json", edit)
+    code, _, err = cli("verify", PAPER, "--plan", folder, "--no-full-state")
+    assert code == 2 and named in err, err

@@ -323,6 +323,23 @@ class Plan:
                        f"does not")
         if Sigma0.shape != (2, 2) or not np.allclose(Sigma0, Sigma0.T) or np.linalg.eigvalsh(Sigma0)[0] < 0:
             bad("Sigma0", "must be a symmetric positive semidefinite 2 x 2 matrix")
+        # the decoupled law realises a plan exactly when every step map Phi_{j+1} Phi_j^-1 is
+        # symmetric positive definite, i.e. G_j = Phi_j^T Phi_{j+1} is (docs/design.md sec. 6;
+        # the planner's plans: asymmetry <= 1.3e-10 relative on every shipped mission)
+        G = np.einsum("kji,kjl->kil", Phi[:-1], Phi[1:])
+        scale = np.maximum(np.abs(G).max(axis=(1, 2)), 1e-300)
+        asym = np.abs(G - np.swapaxes(G, 1, 2)).max(axis=(1, 2)) / scale
+        lam = np.linalg.eigvalsh(0.5 * (G + np.swapaxes(G, 1, 2)))[:, 0]
+        if asym.max() > 1e-6 or lam.min() <= 0:
+            j = int(np.argmax(asym)) if asym.max() > 1e-6 else int(np.argmin(lam))
+            bad("Phi", f"the step map of interval {j} is not symmetric positive definite (asymmetry {asym[j]:.2g}, "
+                       f"smallest eigenvalue {lam[j]:.3g}): the decoupled law cannot realise this plan (an edited "
+                       f"or rotated plan?)")
+        if data["abstraction"] == "variance":
+            off = np.abs(Phi[:, 0, 1]) + np.abs(Phi[:, 1, 0]) + np.abs(Phi[:, 0, 0] - Phi[:, 1, 1])
+            if off.max() > 1e-9 * np.abs(Phi).max():
+                bad("Phi", f"the variance abstraction's maps are a scale times the identity; knot "
+                           f"{int(np.argmax(off))} is not")
         cells = np.asarray(data.get("cells", np.zeros(K)), int)
         if cells.shape != (K,):
             bad("cells", f"must have {K} entries; got {cells.shape}")
