@@ -985,3 +985,21 @@ def test_a_small_formation_in_a_large_field_is_the_geodesic(half_width):
     plan = gp.plan(mission)
     w2 = gp.geodesic_energy(mission.g0, mission.target.vector(mission.abstraction), 4.0, 5, 2, mission.abstraction)
     assert plan.energy == pytest.approx(w2, rel=1e-7)
+
+
+def test_solve_arguments_are_checked():
+    """warm_start 'foo' or 3 was ignored, a plan of another mission taken, 'previous' before any
+    solve an AttributeError, a non-function progress a SolverError from inside IPOPT."""
+    mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    ocp = gp.GroupOCP(mission)
+    with pytest.raises(gp.InputError, match="needs a solution of this same program"):
+        ocp.solve(warm_start="previous")
+    other = gp.plan(gp.load_problem(PROBLEMS / "gather_spread.toml"), intervals=40)
+    for kwargs, named in ((dict(warm_start="foo"), "warm_start must be"), (dict(warm_start=3), "warm_start must be"),
+                          (dict(warm_start=other), "warm_start is a plan for 60 robots"),
+                          (dict(verbose="no"), "verbose must be true or false"),
+                          (dict(raise_on_failure="x"), "raise_on_failure must be true or false"),
+                          (dict(progress=3), "progress must be a function")):
+        with pytest.raises(gp.InputError, match=named):
+            ocp.solve(**kwargs)
+    assert ocp.solve().success and ocp.solve(warm_start="previous").success

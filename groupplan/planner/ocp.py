@@ -219,6 +219,7 @@ class GroupOCP:
         -------
         Plan
         """
+        self._check_solve_args(warm_start, verbose, raise_on_failure, progress)
         self._progress = progress
         mission = self._variant(start, target, T)
         t_start = time.perf_counter()
@@ -252,6 +253,20 @@ class GroupOCP:
             warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
                           f"margins are in plan.margins", stacklevel=2)
         return result
+
+    def _check_solve_args(self, warm_start, verbose, raise_on_failure, progress):
+        if isinstance(warm_start, Plan):
+            if warm_start.n_robots != self.mission.n_robots or warm_start.abstraction != self.mission.abstraction:
+                raise InputError(f"warm_start is a plan for {warm_start.n_robots} robots, "
+                                 f"{warm_start.abstraction.name!r}; this mission has {self.mission.n_robots}, "
+                                 f"{self.mission.abstraction.name!r}")
+        elif not (warm_start is None or (isinstance(warm_start, str) and warm_start in ("geodesic", "previous"))):
+            raise InputError(f"warm_start must be 'geodesic', 'previous' or a Plan; got {warm_start!r}")
+        for name, value, allow_none in (("verbose", verbose, True), ("raise_on_failure", raise_on_failure, False)):
+            if not (isinstance(value, bool) or (allow_none and value is None)):
+                raise InputError(f"{name} must be true or false; got {value!r}")
+        if progress is not None and not callable(progress):
+            raise InputError(f"progress must be a function (iteration, objective) -> None; got {type(progress).__name__}")
 
     def _given_schedule(self, mission, st, enclosure, schedule):
         """A caller's cell schedule, checked: whole cell indices, one per interval, each change of
@@ -696,6 +711,9 @@ class GroupOCP:
         from the motion IPOPT starts at."""
         params = self._params(mission, st)
         values = self._warm(mission, st, mu_w, warm_start if isinstance(warm_start, Plan) else None)[0]
+        if warm_start == "previous" and (self._last is None or rebuilt):
+            raise InputError("warm_start='previous' needs a solution of this same program: there is none yet, or the "
+                             "program was rebuilt (a new cell schedule or more slots); use 'geodesic' or a Plan")
         use_previous = warm_start == "previous" or (warm_start is None and not rebuilt and self._last is not None)
         x0 = self._last.x.copy() if use_previous else self._compiled.initial(values)
         lam = dict(lam_g0=self._last.lam_g, lam_x0=self._last.lam_x) if use_previous else {}
