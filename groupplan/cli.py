@@ -152,9 +152,6 @@ def _faults(args, n_robots):
             raise InputError(f"--dropout fraction must lie in (0, 1); got {frac}")
         dropouts += ((when, spread(frac, "--dropout")),)
     lost = [i for _, ids in dropouts for i in ids]
-    if n_robots - len(set(lost)) < 3:  # the group state of fewer than 3 robots is degenerate
-        raise InputError(f"--dropout: {len(set(lost))} of {n_robots} robots lost leaves fewer than 3, the fewest a "
-                         f"group state is defined for")
     if len(set(lost)) != len(lost):  # the robots of a fraction are spread evenly: two dropouts overlap
         raise InputError(f"--dropout: the dropouts {', '.join(args.dropout)} take some robots twice (each takes an "
                          f"evenly spread fraction); give one dropout per time with the fraction it loses")

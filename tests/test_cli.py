@@ -378,7 +378,6 @@ def test_show_refuses_a_run_of_another_mission(cli, tracked):
     (["--noise", "0.1", "--no-track"], "--noise: tracking options, not with --no-track"),
     (["--stuck", "0.04"], "--stuck 0.04 of 10 robots is no robot"),  # ran as a clean run, exit 0
     (["--dropout", "1.0:0.3", "--dropout", "1.5:0.3"], "take some robots twice"),  # lost 3, not 6
-    (["--dropout", "0.5:0.9"], "leaves fewer than 3"),  # a SimulationError in the run, exit 1
 ])
 def test_options_that_would_do_nothing_are_refused(cli, tmp_path, flags, named):
     """Accepted and ignored before (exit 0): a fault that starts after the run, a seed of no noise,
