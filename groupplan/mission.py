@@ -523,6 +523,10 @@ class Mission(_Frozen):
                                  f"2 robot_radius = {2 * r:g}", key="robots")
         if self.target.mu is not None and self.workspace.bounds.signed_clearance(self.target.mu[None])[0] < 0:
             raise InputError(f"target.mu: {self.target.mu.tolist()} lies outside workspace.bounds", key="target.mu")
+        for state in (self.target, *self.waypoints):
+            if state.region is not None and state.region.intersection_centroid(self.workspace.bounds)[0] is None:
+                raise InputError(f"{state.name}.region: lies outside workspace.bounds (they share no interior)",
+                                 key=f"{state.name}.region")
         for wp in self.waypoints:
             if wp.mu is not None and self.workspace.bounds.signed_clearance(wp.mu[None])[0] < 0:
                 raise InputError(f"{wp.name}.mu: {wp.mu.tolist()} lies outside workspace.bounds", key=f"{wp.name}.mu")

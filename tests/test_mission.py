@@ -43,6 +43,8 @@ BAD = [
                                                                       r"sigma", id="wrong-spread"),
     pytest.param(dict(target=gp.Target(mu=[50, 0], sigma=0.4)), r"target\.mu: \[50\.0, 0\.0\] lies outside",
                  id="target-outside"),
+    pytest.param(dict(target=gp.Target(region=[[100, 100], [101, 100], [101, 101], [100, 101]])),
+                 r"target\.region: lies outside workspace\.bounds", id="region-outside"),  # went to IPOPT, exit 3
     pytest.param(dict(robots=PAPER_Q0 * 0 + PAPER_Q0[:1]), "degenerate", id="coincident"),
     pytest.param(dict(solver={"intervals": 40.0}), r"solver\.intervals must be a whole number", id="float-intervals"),
     pytest.param(dict(tracking={"control_period": 1e-9}), r"tracking\.control_period: .*integration steps",
