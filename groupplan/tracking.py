@@ -199,6 +199,9 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
     if isinstance(faults, Faults):
         faults.check_times(plan.T)
     n_per = int(math.ceil(plan.T / Tc - 1e-9))
+    if isinstance(faults, Faults) and isinstance(faults.delay, (int, np.integer)) and faults.delay >= n_per:
+        raise InputError(f"faults.delay: {faults.delay} control periods is the whole run ({n_per} periods of {Tc:g} s): "
+                         f"no broadcast would arrive before the end")
     watch = _watch(mission)
     bound = mission.constraints.bound
     run = simulate(mission.q0, Track(plan, gains), n_per * Tc, control_period=Tc, dt=step, integrator=integrator,

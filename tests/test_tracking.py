@@ -138,6 +138,9 @@ def test_track_refuses_what_it_cannot_track(tunnel):
         gp.track(mission, failed)
     with pytest.raises(gp.InputError, match="plan must be a groupplan.Plan"):
         gp.track(mission, None)
+    # a delay as long as the run: no broadcast arrives; it was a SimulationError blaming the noise
+    with pytest.raises(gp.InputError, match="faults.delay: 300 control periods is the whole run"):
+        gp.track(mission, plan, faults=gp.Faults(delay=300))
     # a plan for another horizon reached its target at its own T and the run kept every promise
     with pytest.raises(gp.InputError, match="plan reaches its target at t = 2; the mission's horizon is T = 3"):
         gp.track(mission.replace(T=3.0), plan)
