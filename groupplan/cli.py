@@ -208,11 +208,7 @@ def _check_tracking_args(args, mission):
     for given, message in pointless:
         if given:
             raise InputError(message)
-    late = [("--stuck-at", faults.stuck_at)] if faults.stuck else []
-    late += [("--dropout", when) for when, _ in faults.dropouts]
-    for flag, when in late:
-        if not 0 <= when < T:
-            raise InputError(f"{flag}: the time {when:g} s must lie in [0, T = {T:g}) (the run ends at T)")
+    faults.check_times(T, names={"stuck_at": "--stuck-at", "dropouts": "--dropout"})
     for name in ("control_period", "dt"):
         value = getattr(args, name, None)
         if value is not None and not value > 0:

@@ -242,9 +242,10 @@ def _settings(mission, plan, control_period, dt, gains):
         Tc = cfg.control_period
     else:
         Tc = control_period_for(plan)
-    step = dt if dt is not None else (cfg.dt if cfg.dt is not None and control_period is None else Tc / 4)
     if dt is not None:
         step = as_positive(dt, "dt")
+    else:
+        step = cfg.dt if cfg.dt is not None and control_period is None else Tc / 4
     # the arguments within the same limits as the mission file's settings
     check_run_budget(plan.T, mission.n_robots, Tc, step, prefix="")
     if gains is None:

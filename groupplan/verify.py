@@ -187,15 +187,10 @@ def check_target(mission, plan):
 
 def check_horizon(mission, plan):
     """The plan's horizon is the mission's (a fixed T), or within its bounds (a free one)."""
-    T = plan.T
-    if mission.T is not None:
-        off = abs(T - mission.T)
-        return Check("plan_horizon", off, 1e-9 * mission.T, off <= 1e-9 * mission.T,
-                     f"the plan reaches its target at t = {T:.9g}; the mission's horizon is T = {mission.T:g}")
-    lo, hi = mission.T_bounds
-    off = max(lo - T, T - hi, 0.0)  # at a bound within IPOPT's bound tolerance (1e-8 relative)
-    return Check("plan_horizon", off, 1e-6 * lo, off <= 1e-6 * lo,
-                 f"the plan's horizon T = {T:.9g}; the mission's bounds [{lo:g}, {hi:g}]")
+    off, tol = plan.horizon_offset(mission)
+    wanted = f"T = {mission.T:g}" if mission.T is not None else f"T in {list(mission.T_bounds)}"
+    return Check("plan_horizon", off, tol, off <= tol,
+                 f"the plan reaches its target at t = {plan.T:.9g}; the mission's horizon is {wanted}")
 
 
 def check_degeneracy(mission, plan, per_interval=32):

@@ -370,8 +370,8 @@ def test_show_refuses_a_run_of_another_mission(cli, tracked):
 
 @pytest.mark.parametrize("flags, named", [
     (["--stuck-at", "1.0"], "--stuck-at: only with --stuck"),
-    (["--stuck", "0.2", "--stuck-at", "100"], "--stuck-at: the time 100 s must lie in [0, T = 2)"),
-    (["--dropout", "100:0.2"], "--dropout: the time 100 s must lie in [0, T = 2)"),
+    (["--stuck", "0.2", "--stuck-at", "100"], "--stuck-at: 100 s is at or after the end of the run (T = 2 s)"),
+    (["--dropout", "100:0.2"], "--dropout: 100 s is at or after the end of the run (T = 2 s)"),
     (["--seed", "3"], "--seed: only with --noise"),
     (["--noise", "0.1", "--seed", "-1"], "--seed must be a whole number >= 0"),
     (["--integrator", "euler"], "--integrator: only with --hold group"),

@@ -107,6 +107,15 @@ class Plan:
     def success(self):
         return self.status in SUCCESS
 
+    def horizon_offset(self, mission):
+        """``(offset, tolerance)``: how far (s) the plan's T is from the mission's fixed T or
+        outside its bounds, and what is allowed (1e-9 relative for a fixed T; 1e-6 for a free one,
+        whose T at a bound is IPOPT's, within its bound tolerance of 1e-8 relative)."""
+        if mission.T is not None:
+            return abs(self.T - mission.T), 1e-9 * mission.T
+        lo, hi = mission.T_bounds
+        return max(lo - self.T, self.T - hi, 0.0), 1e-6 * lo
+
     def mismatch(self, mission, *, target=False):
         """Why this plan is not a plan of ``mission`` (None if it is one): another number of
         robots or abstraction, another start (the robots' moments), another horizon, a corridor
@@ -122,12 +131,11 @@ class Plan:
             return (f"plan starts at mu = {np.round(self.mu[0], 6).tolist()}, but the mission's robots are at "
                     f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for another "
                     f"configuration")
-        if mission.T is not None and abs(self.T - mission.T) > 1e-9 * mission.T:
-            return (f"plan reaches its target at t = {self.T:g}; the mission's horizon is T = {mission.T:g}: the plan "
-                    f"was made for another horizon")
-        # a free horizon at its bound is IPOPT's, within its bound tolerance (1e-8 relative)
-        if mission.T is None and not mission.T_bounds[0] * (1 - 1e-6) <= self.T <= mission.T_bounds[1] * (1 + 1e-6):
-            return f"plan's horizon T = {self.T:g} is outside the mission's bounds {list(mission.T_bounds)}"
+        off, tol = self.horizon_offset(mission)
+        if off > tol:
+            wanted = f"T = {mission.T:g}" if mission.T is not None else f"T in {list(mission.T_bounds)}"
+            return (f"plan reaches its target at t = {self.T:g}; the mission's horizon is {wanted}: the plan was made "
+                    f"for another horizon")
         cells = np.asarray(self.cells)
         n_cells = len(mission.workspace.free_cells)
         if cells.shape != (self.K,) or (cells.size and not (0 <= cells.min() and cells.max() < n_cells)):

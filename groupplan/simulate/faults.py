@@ -58,11 +58,13 @@ class Faults:
         return bool(self.broadcast_noise or self.delay or len(self.stuck) or len(self.dropouts)
                     or self.initial_offset is not None or self.initial_scale != 1.0)
 
-    def check_times(self, T):
+    def check_times(self, T, *, names=None):
         """Refuse a fault that starts at or after the run's end T (it would never happen, and
-        the run would pass as a clean one)."""
-        late = ([("faults.stuck_at", self.stuck_at)] if len(self.stuck) else []) + \
-            [(f"faults.dropouts[{k}] time", entry[0]) for k, entry in enumerate(self.dropouts)
+        the run would pass as a clean one). ``names``: what to call ``stuck_at`` and a dropout's
+        time in the message (the command line's flags; default the fields)."""
+        names = names or {"stuck_at": "faults.stuck_at", "dropouts": "faults.dropouts[{k}] time"}
+        late = ([(names["stuck_at"], self.stuck_at)] if len(self.stuck) else []) + \
+            [(names["dropouts"].format(k=k), entry[0]) for k, entry in enumerate(self.dropouts)
              if isinstance(entry, (list, tuple)) and len(entry) == 2]
         for name, when in late:
             if isinstance(when, (int, float, np.integer, np.floating)) and not isinstance(when, bool) and when >= T:
