@@ -344,9 +344,14 @@ def cmd_execute(args, rep, mission):
     out = prepare_folder(args.out, inputs=(args.problem,))
     rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
     gains = _gains(args, mission)
-    result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
-                     control_period=args.control_period, buffer=args.buffer, gains=gains,
-                     detection=Detection(periods=args.detect_periods), estimator=Estimator(args.estimator_gain))
+    try:
+        result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
+                         control_period=args.control_period, buffer=args.buffer, gains=gains,
+                         detection=Detection(periods=args.detect_periods), estimator=Estimator(args.estimator_gain))
+    except InputError as exc:  # the library names its argument; here it is the flag
+        if exc.key != "detection.periods":
+            raise
+        raise InputError(str(exc).replace("detection.periods", "--detect-periods", 1), key=exc.key) from None
     for t, robot, kind in result.detections:
         rep.say(f"  t = {t:.4g} s: robot {robot} declared {kind}")
     for r in result.replans[1:]:

@@ -594,6 +594,10 @@ def execute(mission: Mission, *, replan_every: float | None = None, faults: Faul
     planned = _buffered(mission, buffer)
     plan = plan_mission(planned)
     Tc, replan_knots, deadline = _timing(mission, plan, control_period, replan_every, deadline)
+    if detection.periods * Tc > mission.T * (1 + 1e-9):  # then no robot could ever be declared
+        raise InputError(f"detection.periods = {detection.periods} control periods of {Tc:g} s "
+                         f"({detection.periods * Tc:g} s) outlast the run (T = {mission.T:g} s): no robot could be "
+                         f"declared stuck; use at most {int(mission.T / Tc + 1e-9)}", key="detection.periods")
     run = _Run(planned, plan, faults, Tc, gains, detection, replan_knots, deadline, estimator)
     run.true_radius, run.buffer = mission.robot_radius, float(buffer)
     steps = int(round(mission.T / Tc))

@@ -183,6 +183,12 @@ def test_execute_validates_its_arguments(tunnel):
             gp.execute(tunnel, replan_every=bad)
     with pytest.raises(gp.InputError, match="Detection.periods"):
         gp.Detection(periods=0)
+    # 250 periods of 0.01 s (2.5 s) outlast the 2 s run: no robot could ever be declared, and the
+    # run was executed as if detection were on
+    with pytest.raises(gp.InputError, match=r"detection.periods = 250 control periods of 0\.01 s \(2\.5 s\) outlast "
+                                            r"the run \(T = 2 s\)") as err:
+        gp.execute(tunnel, replan_every=0.5, detection=gp.Detection(periods=250))
+    assert err.value.key == "detection.periods"
     for bad in (0.0, -0.5, 1.5, float("nan"), "0.1", True):
         with pytest.raises(gp.InputError, match="Estimator.gain"):
             gp.Estimator(bad)
