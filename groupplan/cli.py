@@ -331,7 +331,7 @@ def _saved_plan(args, mission):
 
 def cmd_execute(args, rep, mission):
     """``track --replan``: the closed loop with fault detection and receding-horizon re-planning."""
-    from .execution import Detection, Estimator, execute
+    from .execution import Detection, Estimator, check_timing, execute
     from .results import prepare_folder, write_summary
 
     not_here = [flag for flag, given in (("--plan", args.plan), ("--dt", args.dt is not None),
@@ -341,17 +341,19 @@ def cmd_execute(args, rep, mission):
         raise InputError(f"{', '.join(not_here)}: not with --replan (it plans itself, and its robots hold their "
                          f"velocity over each control period)")
     _check_tracking_args(args, mission)
-    out = prepare_folder(args.out, inputs=(args.problem,))
-    rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
-    gains = _gains(args, mission)
-    try:
-        result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
-                         control_period=args.control_period, buffer=args.buffer, gains=gains,
-                         detection=Detection(periods=args.detect_periods), estimator=Estimator(args.estimator_gain))
+    detection = Detection(periods=args.detect_periods)
+    try:  # before anything is planned or printed
+        check_timing(mission, control_period=args.control_period, replan_every=args.replan, detection=detection)
     except InputError as exc:  # the library names its argument; here it is the flag
         if exc.key != "detection.periods":
             raise
         raise InputError(str(exc).replace("detection.periods", "--detect-periods", 1), key=exc.key) from None
+    out = prepare_folder(args.out, inputs=(args.problem,))
+    rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
+    gains = _gains(args, mission)
+    result = execute(mission, replan_every=args.replan, faults=_faults(args, mission.n_robots),
+                     control_period=args.control_period, buffer=args.buffer, gains=gains, detection=detection,
+                     estimator=Estimator(args.estimator_gain))
     for t, robot, kind in result.detections:
         rep.say(f"  t = {t:.4g} s: robot {robot} declared {kind}")
     for r in result.replans[1:]:

@@ -154,7 +154,12 @@ def control_period_for(plan, configured=TrackingOptions.DEFAULT_PERIOD):
     base = float(h.min())
     if np.abs(h / base - np.round(h / base)).max() > 1e-9:
         return configured  # knots not on one grid (a free horizon never gives this: uniform knots)
-    return base / math.ceil(base / configured - 1e-9)
+    return dividing_period(base, configured)
+
+
+def dividing_period(spacing, configured=TrackingOptions.DEFAULT_PERIOD):
+    """The largest control period <= ``configured`` that divides the knot spacing ``spacing``."""
+    return spacing / math.ceil(spacing / configured - 1e-9)
 
 
 def _knots_on_instants(plan, Tc):

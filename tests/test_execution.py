@@ -50,8 +50,10 @@ def test_a_robot_stuck_from_the_start_is_declared_after_the_set_number_of_period
 def test_a_robot_stuck_mid_run_is_declared_after_it_stops_and_avoided(tunnel):
     """Robot 4 (the formation's outermost, at (9, 6)) stops at t = 0.3 s: declared stuck at
     t = 0.31 s (one period of mismatch), it becomes a disc obstacle, the others re-plan around
-    it and reach the target, never closer to it than the separation."""
-    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(4,), stuck_at=0.3))
+    it and reach the target, never closer to it than the separation. (No wall-clock deadline: on a
+    loaded machine a re-plan around the new obstacle can miss 0.25 s, the old plan stays in force
+    and the run holds; that path has its own tests.)"""
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(4,), stuck_at=0.3), deadline=math.inf)
     t, robot, kind = result.detections[0]
     assert (robot, kind) == (4, "stuck") and t == pytest.approx(0.31, abs=1e-9)
     assert any(r["reason"] == "detection" for r in result.replans)
@@ -64,11 +66,11 @@ def test_a_robot_stuck_mid_run_is_declared_after_it_stops_and_avoided(tunnel):
     assert np.linalg.norm(result.q_final[4] - at_stop) <= 1e-3
     assert np.linalg.norm(result.q_final[4] - at_end) >= 1.0
     names = {p.name for p in result.broken}
-    assert names <= {"robots", "deadlines"}  # only the declared fault (and perhaps the wall clock)
+    assert names == {"robots"}  # only the declared fault
 
 
 def test_a_lost_robot_is_declared_at_once_and_the_rest_reach_the_target(tunnel):
-    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(dropouts=((0.6, (2, 5, 7)),)))
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(dropouts=((0.6, (2, 5, 7)),)), deadline=math.inf)
     assert kinds(result) == [(2, "lost"), (5, "lost"), (7, "lost")]
     assert all(abs(t - 0.6) < 1e-9 for t, _, _ in result.detections)
     assert result.counted.sum() == 7 and result.target_error <= 1e-3
