@@ -264,6 +264,23 @@ def test_target_region_and_worst_case_bound():
     assert plan.energy <= candidate * (1 + 1e-9)
 
 
+def test_a_target_region_outside_every_free_cell_is_refused_before_solving():
+    """s_bend with its target a region above the last leg (y from 9.0 to 12.0 m; the leg ends at
+    8.7 m): no robot can end inside it. IPOPT took 130 iterations (3.5 s) to report the corridor,
+    the region, the step maps and the separation all violated; the region itself is named now, with
+    its room: the largest disc in its overlap with a cell has radius 0 (disjoint), a robot needs 0.05."""
+    data = gp.load_problem(PROBLEMS / "s_bend.toml").to_dict()
+    data["target"] = {"region": [[20.0, 9.0], [24.0, 9.0], [24.0, 12.0], [20.0, 12.0]]}
+    with pytest.raises(gp.InfeasibleProblemError, match=r"target\.region: no free cell overlaps it with room for a "
+                                                        r"robot \(largest disc in an overlap: radius 0; a robot "
+                                                        r"needs 0\.05\)"):
+        gp.plan(gp.problem_from_dict(data))
+    # overlapping the leg by 0.2 m leaves room for a robot (a disc of radius 0.1): not refused here
+    data["target"] = {"region": [[20.0, 8.5], [24.0, 8.5], [24.0, 12.0], [20.0, 12.0]]}
+    assert gp.planner.precheck.region_room(gp.problem_from_dict(data), gp.problem_from_dict(data).target) == \
+        pytest.approx(0.1, abs=1e-9)
+
+
 # ----------------------------------------------------------------------------- issue: feasible missions plan
 def _square_of_robots(bound):
     """A 5 x 5 grid that fills a 4 x 4 square cell up to 0.05 of its walls: every robot is inside,

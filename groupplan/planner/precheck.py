@@ -18,7 +18,7 @@ import numpy as np
 
 from ..errors import InfeasibleProblemError
 
-__all__ = ["start_cell", "check_pairs", "check_states", "fitting_cells", "ANGLES"]
+__all__ = ["start_cell", "check_pairs", "check_states", "fitting_cells", "region_room", "ANGLES"]
 
 #: Orientations searched for a target formation.
 ANGLES = 180
@@ -239,10 +239,24 @@ def _translate_fits(pts, cell, margin):
     return res.status == 0
 
 
+def region_room(mission, state):
+    """Radius of the largest disc inside ``state.region`` and one free cell (the best cell; 0 when
+    the region overlaps none)."""
+    return max(state.region.intersection_centroid(cell)[1] for cell in mission.workspace.free_cells)
+
+
 def check_states(mission, start, enclosure):
-    """The target's and every waypoint's fitting cells (index lists), refusing impossible ones."""
+    """The target's and every waypoint's fitting cells (index lists), refusing impossible ones: a
+    state whose moments fit no cell, a region no robot can be inside (every robot's centre must be
+    a robot radius inside the region and inside its cell)."""
     out = {}
     for state in (mission.target, *mission.waypoints):
+        if state.region is not None:
+            room = region_room(mission, state)
+            if room < mission.robot_radius - mission.workspace.tolerance:
+                raise InfeasibleProblemError(
+                    f"{state.name}.region: no free cell overlaps it with room for a robot (largest disc in an "
+                    f"overlap: radius {room:.4g}; a robot needs {mission.robot_radius:g})")
         if state.has_state:
             out[state.name] = fitting_cells(mission, start, enclosure, state, state.name)
     return out
