@@ -264,6 +264,67 @@ def test_target_region_and_worst_case_bound():
     assert plan.energy <= candidate * (1 + 1e-9)
 
 
+def _zigzag_with_floor(count=10, K=20):
+    """Robots from a 4 m box through a zig-zag corridor (four cells) with lambda_min(Sigma) >= 0.2:
+    the group squeezes to the floor in both directions at once in the narrow legs."""
+    return gp.problem_from_dict({
+        "name": "zigzag floor", "abstraction": "covariance",
+        "robots": {"count": count, "seed": 11, "box": [[0.0, 4.0], [0.0, 4.0]]}, "horizon": {"T": 15.0},
+        "target": {"mu": [19.5, 1.5], "Sigma": [[0.8, 0.0], [0.0, 1.5]]},
+        "workspace": {"bounds": [[-1.0, 22.0], [-2.0, 14.0]],
+                      "corridor": [[[-1, -1], [8, -1], [8, 5], [-1, 5]], [[5, -1], [10, -1], [10, 14], [5, 14]],
+                                   [[7, 9.5], [20, 9.5], [20, 14], [7, 14]], [[16.5, -2], [22, -2], [22, 14], [16.5, 14]]]},
+        "constraints": {"min_eigenvalue": 0.2}, "solver": {"intervals": K}})
+
+
+def _lambda_min_over_every_t(mission, plan, samples=200):
+    """lambda_min of the planned robots' covariance Phi(s) Sigma_0 Phi(s)^T, Phi linear between
+    knots, on a dense grid of every interval (numpy's eigvalsh, not the planner's rows)."""
+    S0 = np.cov(mission.q0.T, bias=True)
+    s = np.linspace(0.0, 1.0, samples + 1)
+    P = (1 - s)[None, :, None, None] * plan.Phi[:-1, None] + s[None, :, None, None] * plan.Phi[1:, None]
+    return np.linalg.eigvalsh(P @ S0 @ np.swapaxes(P, -1, -2))[..., 0]
+
+
+def test_the_eigenvalue_floor_holds_where_both_eigenvalues_bind():
+    """constraints.min_eigenvalue = 0.2 on a group squeezed to the floor in both directions. The
+    floor was two rows, S11 >= f and det(Sigma - f I) >= 0 (Sylvester's test for definiteness):
+    at S11 = f any S22 passed, and a 500-robot version planned 'optimal' with lambda_min 0.075.
+    With every principal minor the determinant, a product of two small numbers there, let
+    lambda_min 1e-4 under (IPOPT's tolerance on it). Now the planner checks lambda_min itself and
+    raises the knot's floor where it falls short: the floor holds at every t (within 1e-9 of
+    it: the rows keep ten times IPOPT's tolerance above), and plan.margins reports it exactly."""
+    mission = _zigzag_with_floor()
+    plan = gp.plan(mission)
+    lam = _lambda_min_over_every_t(mission, plan)
+    assert lam.min() >= 0.2 - 1e-9, lam.min()
+    knots = np.linalg.eigvalsh(plan.Phi @ np.cov(mission.q0.T, bias=True) @ np.swapaxes(plan.Phi, 1, 2))[1:, 0]
+    assert plan.margins["degeneracy"]["min"] == pytest.approx(knots.min() - 0.2, abs=1e-12)
+    assert knots.min() - 0.2 < 1e-4  # the floor binds: the test exercises it
+
+
+def test_an_eigenvalue_floor_no_motion_can_keep_is_refused_naming_it():
+    """Four robots 1 m apart through a slot 0.9 m wide with min_eigenvalue = 0.2: inside the slot
+    the centres span at most 0.8 m across it, a variance of at most 0.16 < 0.2. The plan came out
+    'optimal' with lambda_min 0.16 (and every command that read it exited 0)."""
+    data = {"name": "slot", "abstraction": "covariance", "robot_radius": 0.05,
+            "robots": {"positions": [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]}, "horizon": {"T": 6.0},
+            "target": {"mu": [12.0, 0.5], "Sigma": [[0.25, 0.0], [0.0, 0.25]]},
+            "workspace": {"bounds": [[-3.0, 15.0], [-3.0, 4.0]],
+                          "corridor": [[[-3.0, -3.0], [5.0, -3.0], [5.0, 4.0], [-3.0, 4.0]],
+                                       [[3.0, 0.05], [9.0, 0.05], [9.0, 0.95], [3.0, 0.95]],
+                                       [[7.0, -3.0], [15.0, -3.0], [15.0, 4.0], [7.0, 4.0]]]},
+            "constraints": {"min_eigenvalue": 0.2}}
+    with pytest.raises(gp.InfeasibleProblemError, match=r"the degeneracy constraint by 0\.04 at lambda_min\(Sigma\) >= "
+                                                        r"0\.2 at t = .*cannot keep lambda_min\(Sigma\) above its floor "
+                                                        r"there \(constraints\.min_eigenvalue\)"):
+        gp.plan(gp.problem_from_dict(data))
+    # a slot 1.1 m wide (variance across up to 0.25) plans, and keeps the floor at every t
+    data["workspace"]["corridor"][1] = [[3.0, -0.05], [9.0, -0.05], [9.0, 1.05], [3.0, 1.05]]
+    mission = gp.problem_from_dict(data)
+    assert _lambda_min_over_every_t(mission, gp.plan(mission)).min() >= 0.2 - 1e-9
+
+
 def test_a_target_region_outside_every_free_cell_is_refused_before_solving():
     """s_bend with its target a region above the last leg (y from 9.0 to 12.0 m; the leg ends at
     8.7 m): no robot can end inside it. IPOPT took 130 iterations (3.5 s) to report the corridor,
@@ -480,9 +541,10 @@ def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, w
     assert few.margins["speed"]["min"] == pytest.approx(full.margins["speed"]["min"], abs=1e-6)
 
 
-def _four_obstacles(bound="hull"):
+def _four_obstacles(bound="hull", min_eigenvalue=None):
     """The free-space mission with a disc and a polygon by the way and two discs far from it."""
-    data = free_space("covariance", K=12, constraints={"bound": bound}).to_dict()
+    extra = {} if min_eigenvalue is None else {"min_eigenvalue": min_eigenvalue}
+    data = free_space("covariance", K=12, constraints={"bound": bound, **extra}).to_dict()
     data["workspace"] = {"bounds": [[-5.0, 25.0], [-10.0, 15.0]],
                          "discs": [{"center": [10.0, 4.0], "radius": 1.5}, {"center": [22.0, -8.0], "radius": 0.5},
                                    {"center": [-3.0, 12.0], "radius": 0.5}],
@@ -499,10 +561,16 @@ def test_lines_for_the_nearest_obstacles_give_the_plan_with_a_line_for_every_obs
     (obstacle, interval) (rel 1e-8 in energy, 1e-6 in the maps: measured 5e-10), the per-robot
     check of verify (every robot's segment against every obstacle, independent of the program)
     passes, and the obstacle margin names an obstacle. For the hull and for the rho* ellipse
-    (whose support function the distance bound uses)."""
+    (whose support function the distance bound uses).
+
+    The ellipse's plan is made with a floor of 1e-3 on lambda_min(Sigma) (the default is 0.022
+    here): from the first round's wrong lines the group passes through the disc and the polygon,
+    and pushed back out it squeezes to the default floor, a second local optimum (739.70 against
+    719.47) once the floor held exactly; before, its rows let lambda_min under it on one axis and
+    the rounds slid past (docs/design.md sec. 6). The lines are what is tested here."""
     import groupplan.planner.lines as lines
 
-    mission = _four_obstacles(bound)
+    mission = _four_obstacles(bound, min_eigenvalue=1e-3 if bound == "invariant" else None)
     monkeypatch.setattr(lines, "LINE_SLOTS", 4)
     every = gp.GroupOCP(mission).solve()
     monkeypatch.setattr(lines, "LINE_SLOTS", slots)

@@ -338,7 +338,13 @@ class Abstraction(ABC):
 
     @abstractmethod
     def floor_rows(self, P, F0, lam_floor):
-        """Inequalities >= 0 keeping ``lambda_min(Sigma) >= lam_floor`` (non-degeneracy)."""
+        """Rows >= 0 keeping ``lambda_min(Sigma) >= lam_floor`` (non-degeneracy) at a knot with map
+        P (up to IPOPT's tolerance where :attr:`floor_inexact`: then checked after each solve)."""
+
+    @abstractmethod
+    def floor_margins(self, Phi, Sigma0, floor):
+        """How far each knot's map (Phi (K + 1, d, d)) keeps above ``floor``: the exact quantity
+        :meth:`floor_rows` holds (>= 0 where it holds)."""
 
     def check_planar(self, what="planning"):
         if self.dim != 2:

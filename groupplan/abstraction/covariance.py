@@ -96,8 +96,13 @@ class Covariance(Abstraction):
     name = "covariance"
     spread_key = "Sigma"
     preserves_shape = False
-    #: Powers of length of :meth:`floor_rows` (lambda_min(Sigma) - floor, and a product of two).
-    floor_row_powers = (2, 4)
+    #: :meth:`floor_rows` holds lambda_min only up to the square root of IPOPT's tolerance: the
+    #: planner checks it after each solve and raises the knots' floors where it falls short.
+    floor_inexact = True
+    #: :meth:`floor_rows`: (equality, power of length) of each row.
+    floor_row_kinds = ((False, 2), (False, 2), (False, 4))
+    #: What the non-degeneracy floor bounds (in margins and messages).
+    floor_label = "lambda_min(Sigma)"
 
     @property
     def size(self):
@@ -307,9 +312,23 @@ class Covariance(Abstraction):
         return float(min_eigenvalue) if min_eigenvalue is not None else DEFAULT_FLOOR * lam0
 
     def floor_rows(self, P, F0, floor):
+        """``Sigma_k - floor I`` positive semidefinite: every principal minor >= 0, both diagonal
+        entries less the floor and the determinant (in the units of Sigma and Sigma^2). Where both
+        eigenvalues are near the floor the determinant is a product of two small numbers, and
+        IPOPT's tolerance on it lets lambda_min under the floor by up to its square root (5e-4 on
+        a 0.2 floor, measured): the planner checks lambda_min itself and raises the knot's floor
+        where it falls short (:attr:`floor_inexact`). (The leading minors alone, S11 - f and the
+        determinant, are Sylvester's test for definiteness, not semidefiniteness: at S11 = f any
+        S22 passed, and plans came out with lambda_min 20-70 % under the floor.)"""
         W = P @ F0
         Sk = W @ W.T
-        return [Sk[0, 0] - floor, (Sk[0, 0] - floor) * (Sk[1, 1] - floor) - Sk[0, 1] ** 2]
+        return [Sk[0, 0] - floor, Sk[1, 1] - floor, (Sk[0, 0] - floor) * (Sk[1, 1] - floor) - Sk[0, 1] ** 2]
+
+    def floor_margins(self, Phi, Sigma0, floor):
+        """``lambda_min(Phi_k Sigma0 Phi_k^T) - floor`` at every knot (Phi (K + 1, 2, 2)): what
+        :meth:`floor_rows` holds, in the units of Sigma."""
+        Phi = np.asarray(Phi, float)
+        return np.linalg.eigvalsh(Phi @ np.asarray(Sigma0, float)[:2, :2] @ np.swapaxes(Phi, 1, 2))[:, 0] - floor
 
     def lambda_min(self, Sigma):
         (s1, s2), (_, s3) = np.asarray(Sigma)[:2, :2].tolist()

@@ -23,8 +23,12 @@ class Variance(Abstraction):
     name = "variance"
     spread_key = "sigma"
     preserves_shape = True
-    #: Powers of length of :meth:`floor_rows` (phi - floor: a pure number).
-    floor_row_powers = (0,)
+    #: :meth:`floor_rows` holds the floor exactly (phi >= floor is linear).
+    floor_inexact = False
+    #: :meth:`floor_rows`: (equality, power of length) of each row (phi - floor: a pure number).
+    floor_row_kinds = ((False, 0),)
+    #: What the non-degeneracy floor bounds (in margins and messages): the scale of the map.
+    floor_label = "phi"
 
     @property
     def size(self):
@@ -152,6 +156,10 @@ class Variance(Abstraction):
             raise InfeasibleProblemError("constraints.min_eigenvalue: the robots are collinear and eq. (34) keeps "
                                          "them so (lambda_min(Sigma) stays 0); use the covariance abstraction")
         return float(np.sqrt(min_eigenvalue / lam0))
+
+    def floor_margins(self, Phi, Sigma0, floor):
+        """``phi_k - floor`` at every knot (Phi (K + 1, 2, 2) = phi_k I): what :meth:`floor_rows` holds."""
+        return np.asarray(Phi, float)[:, 0, 0] - floor
 
     def floor_rows(self, P, F0, floor):
         return [P[0, 0] - floor]

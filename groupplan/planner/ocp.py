@@ -429,6 +429,8 @@ class GroupOCP:
                    "mumps_scaling": 0, **mission.solver.ipopt}
         cold = {} if "mu_init" in mission.solver.ipopt else {"mu_init": MU_INIT["cold"]}
         self._viol_tol = float(options["constr_viol_tol"]) * self.unit  # in the mission's units
+        # the non-degeneracy rows ask for this much above the floor: ten times IPOPT's tolerance on them
+        self._floor_margin = 10 * float(options["constr_viol_tol"]) * self.unit ** ab.floor_row_kinds[0][1]
         self._band = 100 * self._viol_tol  # a held vertex this close to its row binds
         self._compiled = nlp.compile(objective, options, progress=True, cold_options=cold,
                                      objective_unit=1.0 if mission.cost == "time" else self.unit**2)
@@ -451,22 +453,24 @@ class GroupOCP:
         """Separating lines for each interval's nearest obstacles (:class:`ObstacleLines`)."""
         self.lines.declare(self, self.nlp)
 
-    def _knotwise(self, rows_of, first, *shared):
-        """``rows_of(P, ..., *shared)`` (a list of expressions) at every knot from ``first`` on
-        (P the knot's map; with ``first`` = 0 also the next knot's, for the intervals), as an
-        (r, n) block: the builder is traced once on symbols and mapped over the knots, one CasADi
-        call instead of several per knot (the same expressions)."""
+    def _knotwise(self, rows_of, first, *shared, mapped=()):
+        """``rows_of(P, ..., *shared, *columns)`` (a list of expressions) at every knot from
+        ``first`` on (P the knot's map; with ``first`` = 0 also the next knot's, for the
+        intervals), as an (r, n) block: the builder is traced once on symbols and mapped over the
+        knots, one CasADi call instead of several per knot (the same expressions). ``mapped``:
+        blocks (rows, n) whose column j goes to instance j."""
         import casadi as ca
 
         P = [ca.SX.sym("P", 2, 2)] + ([ca.SX.sym("Q", 2, 2)] if first == 0 else [])
         args = [ca.SX.sym(f"a{i}", ca.SX(a).shape) for i, a in enumerate(shared)]
-        rows = rows_of(*P, *args)
+        cols = [ca.SX.sym(f"c{i}", ca.SX(a).size1(), 1) for i, a in enumerate(mapped)]
+        rows = rows_of(*P, *args, *cols)
         if not rows:
             return None
-        fn = ca.Function("knot_rows", P + args, [ca.vertcat(*rows)])
+        fn = ca.Function("knot_rows", P + args + cols, [ca.vertcat(*rows)])
         maps = [ca.horzcat(*self.Phis[:-1]), ca.horzcat(*self.Phis[1:])] if first == 0 else \
             [ca.horzcat(*self.Phis[first:])]
-        return fn.map(len(self.Phis) - 1 if first == 0 else len(self.Phis) - first)(*maps, *shared)
+        return fn.map(len(self.Phis) - 1 if first == 0 else len(self.Phis) - first)(*maps, *shared, *mapped)
 
     def _step_maps(self, mission):
         """Symmetric positive definite step maps: the decoupled law realises the planned motion."""
@@ -481,12 +485,16 @@ class GroupOCP:
                                [(1, "step map", False, 1.0, where)] * (block.size1() - n_eq))
 
     def _degeneracy(self, mission):
+        """lambda_min(Sigma_k) >= floor_k at every knot, by the abstraction's rows; each knot's
+        floor a parameter, the floor to begin with, raised by the rounds where lambda_min itself
+        falls short (the covariance abstraction's rows hold it only up to IPOPT's tolerance)."""
         self.floor = self.nlp.param("floor", 1)
         ab = mission.abstraction
-        block = self._knotwise(lambda P, F0, floor: list(ab.floor_rows(P, F0, floor)), 1, self.F0, self.floor)
-        where = lambda j: ("lambda_min(Sigma)", j + 1)  # noqa: E731
-        self.nlp.knot_rows(block, [(1, "degeneracy", False, self.unit**power, where)
-                                   for power in ab.floor_row_powers])
+        floors = self.nlp.param("floor_k", 1, self.K)
+        block = self._knotwise(lambda P, F0, floor: list(ab.floor_rows(P, F0, floor)), 1, self.F0, mapped=[floors])
+        where = lambda j: (ab.floor_label, j + 1)  # noqa: E731
+        self.nlp.knot_rows(block, [(1, "degeneracy", equality, self.unit**power, where)
+                                   for equality, power in ab.floor_row_kinds])
 
     def _grouping(self, mission):
         """Every pairwise distance <= D at the knots (convex: holds in between)."""
@@ -592,8 +600,8 @@ class GroupOCP:
         return self._compiled.pack_params(params)
 
     def _params(self, mission, st):
-        values = {"mu0": st.mu0, "F0": st.F0, "floor": mission.abstraction.floor_value(st.Sigma0,
-                                                                                          mission.constraints.min_eigenvalue)}
+        floor = mission.abstraction.floor_value(st.Sigma0, mission.constraints.min_eigenvalue)
+        values = {"mu0": st.mu0, "F0": st.F0, "floor": floor + self._floor_margin}
         values.update(self.enclosure.values(st))
         if mission.T is not None:
             values["T"] = mission.T
@@ -728,6 +736,7 @@ class GroupOCP:
             params["sep_k"] = np.full(self.K, sep)
         if self.enclosure.groups:
             params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
+        params["floor_k"] = np.full(self.K, params["floor"])
         return params, x0, lam
 
     def _check(self, mission, st, sol, mu_s, Phi_s, params):
@@ -744,7 +753,11 @@ class GroupOCP:
             c.pairs, c.minimum, c.inside, c.pairs_full = self._slot_values(st, Phi_s, sep, params["pairs"])
             c.certified = float(c.minimum.min())
             c.sep_ok = c.certified >= sep * (1 - 1e-9)
-        c.ok = c.hull_ok and c.sep_ok and c.lines_ok
+        ab = mission.abstraction
+        if ab.floor_inexact:  # lambda_min itself
+            c.floor = ab.floor_margins(Phi_s, st.Sigma0, ab.floor_value(st.Sigma0, mission.constraints.min_eigenvalue))[1:]
+            c.floor_ok = bool(c.floor.min() >= 0.0)
+        c.ok = c.hull_ok and c.sep_ok and c.lines_ok and c.floor_ok
         return c
 
     def _next(self, mission, st, cell_of, sol, mu_s, Phi_s, params, check, streaks):
@@ -784,6 +797,8 @@ class GroupOCP:
             params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
         if self._lazy_pairs(mission):
             params["pairs"] = check.pairs
+        if not check.floor_ok:  # raise the floor where lambda_min fell short, by more than it did
+            params["floor_k"] = params["floor_k"] + 1.5 * np.maximum(-check.floor, 0.0)
         return x0, lam
 
     def _verdict(self, mission, plan, check, times, rounds):
@@ -800,6 +815,11 @@ class GroupOCP:
                 plan.info["failure"] = (f"obstacles: after {rounds} rounds {self.obstacles[o].name} {how} at t = "
                                         f"{times[j]:.4g}..{times[j + 1]:.4g} (every robot needs {room:.4g}), on an "
                                         f"interval without a line for it")
+        if plan.success and not check.floor_ok:
+            k = int(np.argmin(check.floor))
+            plan.status = "failed"
+            plan.info["failure"] = (f"degeneracy: after {rounds} rounds {mission.abstraction.floor_label} is still "
+                                    f"{-check.floor[k]:.3g} under its floor at t = {times[k + 1]:.4g}")
         if plan.success and not check.hull_ok:
             plan.status = "failed"
             plan.info["failure"] = (f"containment: after {rounds} rounds a hull vertex is still {-check.full.min():.3g} "
@@ -875,6 +895,13 @@ class GroupOCP:
             label, k = wheres[i]
             label = self.lines.label(label) if isinstance(label, tuple) else label
             margins[family] = {"min": float(vals[i]), "where": f"{label} at t = {times[min(k, self.K)]:.4g}"}
+        if "degeneracy" in margins:  # the exact lambda_min (or scale) over the floor, not its rows' minimum
+            ab = mission.abstraction
+            floor = ab.floor_value(st.Sigma0, mission.constraints.min_eigenvalue)
+            slack = ab.floor_margins(Phi, st.Sigma0, floor)[1:]
+            k = int(np.argmin(slack))
+            margins["degeneracy"] = {"min": float(slack[k]), "where": f"{ab.floor_label} >= {floor:.4g} at t = "
+                                                                        f"{times[k + 1]:.4g}"}
         return Plan(times=times, mu=mu, Phi=Phi, Sigma0=st.Sigma0, abstraction=mission.abstraction, n_robots=st.n,
                     energy=exact_energy(times, mu, Phi, st.Sigma0, st.n), status=sol.status,
                     ipopt_status=sol.ipopt_status, iterations=iterations, solve_time=solve_time, margins=margins,
@@ -906,10 +933,17 @@ class GroupOCP:
                 "no single constraint family stands out"
             routes = plan.info.get("routes", 1)
             tried = f" (IPOPT started from {routes} routes around the obstacles)" if routes > 1 else ""
+            floor = ""
+            if any(k == "degeneracy" for k, _ in violated[:4]):
+                given = self.mission.constraints.min_eigenvalue
+                floor = (f"; the group cannot keep {self.mission.abstraction.floor_label} above its floor there "
+                         + ("(constraints.min_eigenvalue)" if given is not None else
+                            "(by default 1e-2 of the start's; set constraints.min_eigenvalue lower to allow a "
+                            "flatter group)"))
             return InfeasibleProblemError(
                 f"planning failed ({plan.ipopt_status}): violated at IPOPT's last iterate{tried}: {what}; the mission "
                 f"is probably infeasible there (a narrower cell than the group can pass, an obstacle in the way, a "
-                f"speed limit or horizon too short for the distance)")
+                f"speed limit or horizon too short for the distance){floor}")
         return SolverError(f"planning failed: IPOPT returned {plan.ipopt_status} (status {plan.status!r}) after "
                            f"{plan.iterations} iterations; try more solver.intervals or solver.verbose = true")
 
@@ -920,6 +954,8 @@ class _Check:
 
     full: np.ndarray = None
     hull_ok: bool = True
+    floor: np.ndarray = None
+    floor_ok: bool = True
     gap: np.ndarray = None
     lines_ok: bool = True
     lines_full: bool = False
