@@ -326,6 +326,9 @@ def _saved_plan(args, mission):
     plan, saved = read_plan(args.plan, check_target=False)  # verify / track report a missed target themselves
     if not plan.success:
         raise InputError(f"{args.plan}: the saved plan has status {plan.status!r}; only a successful plan can be tracked")
+    reason = plan.mismatch(mission)  # here, before an output folder (perhaps the plan's own) is cleaned
+    if reason is not None:
+        raise InputError(f"{args.plan}: not a plan of {mission.name}: {reason}")
     return plan, saved
 
 
@@ -397,8 +400,10 @@ def cmd_track(args, rep):
     _check_tracking_args(args, mission)
     plan, _ = _saved_plan(args, mission)
     out = prepare_folder(args.out, inputs=(args.problem,))
+    # the plan first, so that the folder is self-contained for 'groupplan show', and so that a run
+    # into the plan's own folder that fails keeps the plan it read
+    write_plan(plan, mission, out)
     run = _track(mission, plan, args, rep)
-    write_plan(plan, mission, out)  # so that the folder is self-contained for 'groupplan show'
     files = ["plan.json", *_outputs(run, plan, mission, out, args, rep)]
     summary = {"problem": mission.name, "plan": _plan_summary(plan), "track": run.summary(), "files": files}
     if not args.json:

@@ -425,3 +425,22 @@ def test_a_plan_the_law_cannot_realise_is_refused_on_load(cli, tracked, tmp_path
     folder = _edited(tracked, tmp_path / "edited", "plan.json", edit)
     code, _, err = cli("verify", PAPER, "--plan", folder, "--no-full-state")
     assert code == 2 and named in err, err
+
+
+def test_tracking_into_the_plans_own_folder_never_loses_the_plan(planned, tmp_path, cli):
+    """``track --plan DIR --out DIR``: the folder was cleaned before the plan was checked against
+    the mission and before the run, so a refused mission (another robot count) or a run that
+    failed (noise that puts the broadcasts outside G) left DIR empty, its plan.json deleted. Now
+    the plan is checked first (exit 2, nothing touched) and written back before the run."""
+    out, _ = planned
+    folder = tmp_path / "pt"
+    shutil.copytree(out, folder)
+    before = (folder / "plan.json").read_bytes()
+    other = ROOT / "problems" / "s_bend.toml"
+    code, _, err = cli("track", other, "--plan", folder, "--out", folder)
+    assert code == 2 and "not a plan of s_bend" in err and len(err.strip().splitlines()) == 1
+    assert (folder / "plan.json").read_bytes() == before and (folder / "run.npz").is_file()  # untouched
+    code, _, err = cli("track", PAPER, "--plan", folder, "--out", folder, "--noise", "1e9", "--quiet")
+    assert code != 0 and "outside" in err
+    again = gp.results.read_plan(folder)[0]
+    assert again.energy == gp.results.read_plan(out)[0].energy  # the plan it read is still there
