@@ -247,6 +247,12 @@ def _settings(mission, plan, control_period, dt, gains):
         Tc = cfg.control_period
     else:
         Tc = control_period_for(plan)
+        Tc = Tc if _divides(Tc, plan.T) else dividing_period(plan.T, Tc)  # knots off one grid
+    if not _divides(Tc, plan.T):  # the run would end past T, the robots driven beyond the plan
+        key = "control_period" if control_period is not None else "tracking.control_period"
+        raise InputError(f"{key} = {Tc:g} s must divide the plan's horizon T = {plan.T:.9g} s (the run would end at "
+                         f"{math.ceil(plan.T / Tc - 1e-9) * Tc:.9g} s): use {dividing_period(plan.T, Tc):.9g} s or "
+                         f"another divisor", key=key)
     if dt is not None:
         step = as_positive(dt, "dt")
     else:
@@ -256,6 +262,12 @@ def _settings(mission, plan, control_period, dt, gains):
     if gains is None:
         gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=mission.abstraction)
     return Tc, step, gains
+
+
+def _divides(Tc, T):
+    """Whether a whole number of control periods Tc makes up T (to rounding)."""
+    n = T / Tc
+    return round(n) >= 1 and abs(n - round(n)) <= 1e-9 * n
 
 
 def _watch(mission):
@@ -288,14 +300,34 @@ def _target_error(mission, run):
     return state_error(mission, mission.target, mu, S, run.q_final[run.present])
 
 
+def mission_scale(mission):
+    """The length a run's distances from its target and waypoints are relative to: the largest
+    of the group's size (its start's and its target's spread, as 2-Wasserstein distances from a
+    point), how far it travels (from its start mean to the target's mean or the centre of the
+    target region) and the robot radius. (The workspace's size was used: a mission in a 200 km
+    box then met its target within 200 m.)"""
+    ab = mission.abstraction
+    mu0, S0, _ = ab.moments(mission.q0)
+    spread0 = ab.spread_of(np.asarray(S0, float)[:2, :2])
+    parts = [float(np.sqrt(max(ab.spread_distance2(spread0, 0 * spread0), 0.0))), mission.robot_radius]
+    tgt = mission.target
+    if tgt.mu is not None:
+        parts.append(float(np.linalg.norm(tgt.mu - mu0)))
+    if tgt.spread is not None:
+        parts.append(float(np.sqrt(max(ab.spread_distance2(tgt.spread, 0 * tgt.spread), 0.0))))
+    if tgt.region is not None:
+        parts.append(float(np.linalg.norm(tgt.region.chebyshev()[0] - mu0)))
+    return max(parts)
+
+
 def state_error(mission, state, mu, S, q):
     """Distance of a group state (mu and the spread S, as ``unpack`` gives them) and its robots q
-    from a target or waypoint, relative to the workspace's size: the 2-Wasserstein distance
+    from a target or waypoint, relative to :func:`mission_scale`: the 2-Wasserstein distance
     between the two states (mean and spread together, in length units), or how far the farthest
     robot is outside the state's region. Returns the distance and a line saying what was measured
     (infinite, and said so, when there is no group state)."""
     ab = mission.abstraction
-    extent = mission.workspace.extent
+    extent = mission_scale(mission)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(S))):
         return math.inf, "no group state (no robots left to measure)"
     parts, detail = [0.0], []

@@ -47,8 +47,7 @@ def test_default_control_period_divides_the_knot_spacing(squeeze):
 def test_a_forced_period_is_checked_not_trusted(squeeze):
     """A forced period of 0.01 s does not divide the knot spacing: the run is not exact, and what
     it promises is measured rather than assumed. The separation monitor (every integration step)
-    is never more optimistic than an independent recomputation at the recorded control instants,
-    and a broken promise is reported with count, worst and time."""
+    is never more optimistic than an independent recomputation at the recorded control instants."""
     mission, plan = squeeze
     run = gp.track(mission, plan, control_period=0.01)
     assert not run.exact
@@ -61,11 +60,36 @@ def test_a_forced_period_is_checked_not_trusted(squeeze):
     closest = plan.closest_pair()
     assert closest["t"] == pytest.approx(plan.T) and sep.kept and sep.count == 0
     assert run.closest_pair == pytest.approx(closest["distance"], abs=1e-6)
-    # a period 1.5 knot spacings long (the held velocities overshoot whole intervals) breaks it
-    coarse = gp.track(mission, plan, control_period=0.1875, dt=0.1875 / 8)
-    broken = {p.name for p in coarse.broken}
-    assert not coarse.passed and broken & {"separation", "target"}
-    assert all(np.isfinite(p.worst) for p in coarse.broken)
+    # (a period of 0.1875 s, 1.5 knot spacings, broke the separation and the target here: its run
+    # ended at 5.0625 s, driven past the plan; such periods are refused now, and periods that do
+    # divide T, up to 1 s, keep every promise on this mission)
+
+
+def test_a_control_period_that_does_not_divide_the_horizon_is_refused(squeeze):
+    """T = 5 s: 1.9 s periods would end the run at 5.7 s, the robots driven on past the plan (a
+    free-space mission's run reported 'every promise kept' 6.75 m from its target, having flown
+    1.9 T); the period must divide T, and the message names a divisor near it."""
+    mission, plan = squeeze
+    for bad, end, use in ((1.9, "5.7", "1.66666667"), (0.3, "5.1", "0.294117647")):
+        with pytest.raises(gp.InputError, match=rf"control_period = {bad:g} s must divide the plan's horizon T = 5 s "
+                                                rf"\(the run would end at {end} s\): use {use} s") as err:
+            gp.track(mission, plan, control_period=bad)
+        assert err.value.key == "control_period"
+    assert gp.track(mission, plan, control_period=5.0 / 3).simulation.control_period == pytest.approx(5.0 / 3)
+
+
+def test_the_target_tolerance_is_relative_to_the_mission_not_to_the_workspace():
+    """The target tolerance (1e-3) was relative to the workspace's size: in a 200 km box a group
+    that travels 8 m met its target 200 m away. It is relative to the mission's own scale now
+    (its spread, its travel, the robot radius): a final mean 1 m off the target is 1 / 8 of it."""
+    q = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.4]])
+    mission = gp.Mission(q, gp.Target(mu=[8.0, 0.5], Sigma=[[0.2, 0.0], [0.0, 0.2]]), 2.0,
+                         gp.Workspace(bounds=[[-1e5, 1e5], [-1e5, 1e5]]))
+    scale = np.linalg.norm(np.array([8.0, 0.5]) - q.mean(axis=0))  # the travel: larger than the spreads
+    assert gp.tracking.mission_scale(mission) == pytest.approx(scale, rel=1e-12)
+    error, detail = gp.tracking.state_error(mission, mission.target, np.array([9.0, 0.5]), 0.2 * np.eye(2), q)
+    assert error == pytest.approx(1.0 / scale, rel=1e-9) and error > gp.tracking.TARGET_TOLERANCE
+    assert "W2 distance 1 m" in detail
 
 
 @pytest.fixture(scope="module")
