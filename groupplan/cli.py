@@ -214,6 +214,11 @@ def _check_tracking_args(args, mission):
         if value is not None and not value > 0:
             raise InputError(f"--{name.replace('_', '-')} must be a positive number of seconds; got {value}")
     check_run_budget(T, mission.n_robots, args.control_period, args.dt)
+    if args.control_period is not None and mission.T is not None and getattr(args, "replan", None) is None:
+        n = mission.T / args.control_period
+        if abs(n - round(n)) > 1e-9 * n:  # the run would end past T (track refuses it; here before planning)
+            raise InputError(f"--control-period {args.control_period:g} s must divide the horizon T = {mission.T:g} s "
+                             f"(a whole number of periods)")
 
 
 def _tracking_flags(args):
