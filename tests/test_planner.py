@@ -5,6 +5,8 @@ that used to be refused or misreported."""
 import functools
 import pathlib
 
+import re
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
@@ -323,6 +325,26 @@ def test_an_eigenvalue_floor_no_motion_can_keep_is_refused_naming_it():
     data["workspace"]["corridor"][1] = [[3.0, -0.05], [9.0, -0.05], [9.0, 1.05], [3.0, 1.05]]
     mission = gp.problem_from_dict(data)
     assert _lambda_min_over_every_t(mission, gp.plan(mission)).min() >= 0.2 - 1e-9
+
+
+def test_a_target_spread_under_the_eigenvalue_floor_is_refused_before_solving():
+    """min_eigenvalue above the target's own lambda_min: no plan can end at the target. IPOPT ran
+    on (0.5 s an iteration on a 5-robot mission, 22 minutes and counting, at 1e6); now it is
+    refused at once, naming both numbers. The variance abstraction alike (its floor is on sigma)."""
+    base = free_space("covariance", K=6).to_dict()  # target Sigma [[0.6, 0.3], [0.3, 0.4]]
+    lam = float(np.linalg.eigvalsh([[0.6, 0.3], [0.3, 0.4]])[0])
+    for floor in (1e6, 0.5):
+        data = {**base, "constraints": {"min_eigenvalue": floor}}
+        with pytest.raises(gp.InfeasibleProblemError, match=rf"target: its lambda_min\(Sigma\) {lam:.4g} is under the "
+                                                            rf"floor {re.escape(f'{floor:g}')} \(constraints\.min_eigenvalue\)"):
+            gp.plan(gp.problem_from_dict(data))
+    # target sigma = 0.4, the mean squared distance from the mean (the trace of Sigma); the plan
+    # scales the start's shape, so the target's lambda_min(Sigma) is 0.4 / tr(Sigma0) of the start's
+    S0 = np.cov(PAPER_Q0.T, bias=True)
+    lam = 0.4 / np.trace(S0) * np.linalg.eigvalsh(S0)[0]
+    data = {**free_space("variance", K=6).to_dict(), "constraints": {"min_eigenvalue": 1.0}}
+    with pytest.raises(gp.InfeasibleProblemError, match=rf"target: its lambda_min\(Sigma\) {lam:.4g} is under the floor 1 "):
+        gp.plan(gp.problem_from_dict(data))
 
 
 def test_a_target_region_outside_every_free_cell_is_refused_before_solving():

@@ -257,6 +257,26 @@ def check_states(mission, start, enclosure):
                 raise InfeasibleProblemError(
                     f"{state.name}.region: no free cell overlaps it with room for a robot (largest disc in an "
                     f"overlap: radius {room:.4g}; a robot needs {mission.robot_radius:g})")
+        if state.spread is not None:
+            _check_floor(mission, start, state)
         if state.has_state:
             out[state.name] = fitting_cells(mission, start, enclosure, state, state.name)
     return out
+
+
+def _check_floor(mission, start, state):
+    """A state's spread under the non-degeneracy floor: no plan can reach it."""
+    ab = mission.abstraction
+    given = mission.constraints.min_eigenvalue
+    floor = ab.floor_value(start.Sigma0, given)
+    Phi = ab.transport_map(ab.spread_of(start.Sigma0), state.spread)
+    if ab.floor_margins(Phi[None], start.Sigma0, floor)[0] < 0:
+        lam = ab.lambda_min(Phi @ start.Sigma0 @ Phi.T)
+        if given is not None:
+            what, limit = "constraints.min_eigenvalue", given
+        elif ab.preserves_shape:  # the floor is on the scale phi: sigma >= floor^2 sigma0
+            what, limit = "the default floor, 1e-4 of the start's variance", floor**2 * ab.lambda_min(start.Sigma0)
+        else:
+            what, limit = "the default floor, 1e-2 of the start's lambda_min(Sigma)", floor
+        raise InfeasibleProblemError(f"{state.name}: its lambda_min(Sigma) {lam:.4g} is under the floor {limit:g} "
+                                     f"({what}): no plan can end there; lower the floor or widen the state")
