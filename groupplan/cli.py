@@ -213,7 +213,19 @@ def _check_tracking_args(args, mission):
         value = getattr(args, name, None)
         if value is not None and not value > 0:
             raise InputError(f"--{name.replace('_', '-')} must be a positive number of seconds; got {value}")
-    check_run_budget(T, mission.n_robots, args.control_period, args.dt)
+    check_run_budget(T, mission.n_robots, args.control_period, args.dt, pairs=mission.constraints.separation is not None)
+    if mission.T is not None and args.dt is None and getattr(args, "replan", None) is None:
+        # the default step (a quarter of the control period; that a divisor of the knot spacing),
+        # before anything is planned: a run too long to watch is refused now, not after the plan
+        from .tracking import dividing_period
+
+        Tc = args.control_period or mission.tracking.control_period or dividing_period(mission.T / mission.solver.intervals)
+        step = (mission.tracking.dt if args.control_period is None else None) or Tc / 4
+        try:
+            check_run_budget(T, mission.n_robots, Tc, step, pairs=mission.constraints.separation is not None)
+        except InputError as exc:
+            raise InputError(f"the default integration step (a quarter of the control period): {exc}; give a "
+                             f"larger --dt or --control-period") from None
     if args.control_period is not None and mission.T is not None and getattr(args, "replan", None) is None:
         n = mission.T / args.control_period
         if abs(n - round(n)) > 1e-9 * n:  # the run would end past T (track refuses it; here before planning)

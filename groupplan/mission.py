@@ -33,6 +33,10 @@ MIN_HORIZON = 1e-6
 #: A tracked run may take at most this many integration steps, and robots x steps at most this.
 MAX_STEPS = 1_000_000
 MAX_ROBOT_STEPS = 1_000_000_000
+#: Robot-steps of a tracked run that watches a separation: the closest pair is found by a k-d tree
+#: at every integration step, about 1 us a robot (0.2 s a step for 200 000 robots, measured), so
+#: this is about 100 s; a 200 000-robot run at the default step (8e8) would take half an hour.
+MAX_PAIR_ROBOT_STEPS = 100_000_000
 #: Enclosing sets the planner can hold the robots in (docs/design.md sec. 5-6): ``"hull"`` (the
 #: convex hull of the robots, exact under the decoupled law), or an ellipse (circle) of scale
 #: rho: ``"invariant"`` (rho*), ``"worst_case"`` (N - 1), ``"paper"`` (N).
@@ -329,11 +333,12 @@ class TrackingOptions(_Frozen):
             ("TrackingOptions(", ")"))
 
 
-def check_run_budget(T, n_robots, control_period, dt, *, prefix=""):
+def check_run_budget(T, n_robots, control_period, dt, *, prefix="", pairs=False):
     """Refuse a tracked run of horizon T whose control period exceeds T or whose integration
     steps (``dt``, else the control period) exceed :data:`MAX_STEPS` or :data:`MAX_ROBOT_STEPS`
-    robot-steps, naming the setting (``prefix`` + its name: the file's key, or the argument).
-    None for either setting skips its checks (the default is chosen within the limits)."""
+    robot-steps (:data:`MAX_PAIR_ROBOT_STEPS` with ``pairs``: a separation is watched), naming
+    the setting (``prefix`` + its name: the file's key, or the argument). None for either setting
+    skips its checks (the default is chosen within the limits)."""
     if control_period is not None and control_period > T:
         raise InputError(f"{prefix}control_period: must not exceed the horizon T = {T:g}; got {control_period:g}",
                          key=f"{prefix}control_period")
@@ -341,10 +346,12 @@ def check_run_budget(T, n_robots, control_period, dt, *, prefix=""):
     if step is not None:
         steps = T / step
         key = f"{prefix}dt" if dt is not None else f"{prefix}control_period"
-        if steps > MAX_STEPS or steps * n_robots > MAX_ROBOT_STEPS:
+        limit = MAX_PAIR_ROBOT_STEPS if pairs else MAX_ROBOT_STEPS
+        if steps > MAX_STEPS or steps * n_robots > limit:
+            why = " with a separation (its closest pair is found at every step)" if pairs else ""
             raise InputError(f"{key}: {step:g} s over T = {T:g} s is {steps:.3g} integration steps for "
                              f"{n_robots:,} robots; the documented limits are {MAX_STEPS:,} steps and "
-                             f"{MAX_ROBOT_STEPS:.0e} robot-steps", key=key)
+                             f"{limit:.0e} robot-steps{why}", key=key)
 
 
 def _robots_overlap(q, radius):
@@ -536,7 +543,8 @@ class Mission(_Frozen):
         """Refuse a run whose size alone would take minutes or gigabytes, naming what to change."""
         tr = self.tracking
         T = self.T if self.T is not None else self.T_bounds[1]
-        check_run_budget(T, self.n_robots, tr.control_period, tr.dt, prefix="tracking.")
+        check_run_budget(T, self.n_robots, tr.control_period, tr.dt, prefix="tracking.",
+                         pairs=self.constraints.separation is not None)
 
     # ------------------------------------------------------------------ properties
     @property

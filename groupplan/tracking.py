@@ -258,7 +258,7 @@ def _settings(mission, plan, control_period, dt, gains):
     else:
         step = cfg.dt if cfg.dt is not None and control_period is None else Tc / 4
     # the arguments within the same limits as the mission file's settings
-    check_run_budget(plan.T, mission.n_robots, Tc, step, prefix="")
+    check_run_budget(plan.T, mission.n_robots, Tc, step, prefix="", pairs=mission.constraints.separation is not None)
     if gains is None:
         gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=mission.abstraction)
     return Tc, step, gains

@@ -287,6 +287,13 @@ CORPUS += [
     case("size-control_period-1e-9", ed("covariance", ("tracking.control_period", 1e-9), ("tracking.dt", DELETE)),
          "tracking.control_period", cli=True),
     case("size-dt-1e-7", ed("covariance", ("tracking.dt", 1e-7)), "tracking.dt"),
+    # 50 000 robots x 4000 steps (T = 2, dt = 0.0005) = 2e8 robot-steps, under 1e9 but over the
+    # 1e8 of a run that watches a separation (a k-d tree a step: a 200 000-robot run at 8e8 ran for
+    # half an hour)
+    case("size-robots-times-steps-with-separation",
+         ed("grid", ("robots.grid.shape", [250, 200]), ("workspace.bounds", [[-2.0, 130.0], [-4.0, 105.0]]),
+            ("workspace.corridor", [[[-2.0, -4.0], [130.0, -4.0], [130.0, 105.0], [-2.0, 105.0]]]),
+            ("workspace.discs", DELETE), ("target.mu", [100.0, 50.0]), ("tracking.dt", 0.0005)), "tracking.dt"),
     # 10^6 robots x 4000 steps (T = 2, dt = 0.0005) = 4e9 > 1e9 robot-steps
     case("size-robots-times-steps", ed("box", ("robots.count", 1_000_000), ("tracking.control_period", 0.002),
                                        ("tracking.dt", 0.0005)), "tracking"),
