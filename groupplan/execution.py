@@ -42,7 +42,7 @@ from .errors import GroupPlanError, InputError
 from .geometry import Workspace
 from .mission import Mission
 from .simulate import Faults
-from .simulate.monitors import diameter
+from .simulate.monitors import Degeneracy, diameter
 from .planner import plan as plan_mission
 from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, dividing_period, state_error, waypoint_promise
 
@@ -224,6 +224,8 @@ class _Run:
         self.worst_pair, self.pair_where = np.inf, ""
         self.speed2 = 0.0  # the largest squared speed any robot was commanded
         self.widest, self.widest_where = 0.0, ""
+        floor = mission.constraints.min_eigenvalue
+        self.flat = Degeneracy(floor) if floor is not None else None  # lambda_min of the counted robots
 
     # ---------------------------------------------------------------- faults and detection
     def _faults_at(self, t):
@@ -467,6 +469,8 @@ class _Run:
             i = int(np.argmin(c))
             if c[i] < self.worst_clear:
                 self.worst_clear, self.clear_where = float(c[i]), f"robot {int(np.flatnonzero(counted)[i])} at t = {t:.4g}"
+        if self.flat is not None and counted.sum() >= 2:
+            self.flat(t, qc, np.flatnonzero(counted))
         if self.m.constraints.grouping is not None and counted.sum() >= 2:
             wide = diameter(qc)
             if wide > self.widest:
@@ -692,6 +696,11 @@ def _promises(mission, run, target_error, deadline):
     if c.grouping is not None:
         out.append(Promise("grouping", run.widest <= c.grouping * (1 + 1e-6), c.grouping - run.widest, 0.0,
                            math.nan, 0, f"widest pair {run.widest:.6g} > {c.grouping:g} ({run.widest_where})"))
+    if run.flat is not None:
+        f = run.flat
+        out.append(Promise("degeneracy", f.worst >= f.limit, f.worst, f.limit, f.t_worst, f.count,
+                           f"{f.count} control periods with lambda_min(Sigma) of the counted robots under "
+                           f"{c.min_eigenvalue:g} ({f.where})"))
     out.append(Promise("target", target_error <= TARGET_TOLERANCE and not run.held, -target_error, -TARGET_TOLERANCE,
                        mission.T, 0, run.hold_reason or f"the counted robots missed the target by {target_error:.3g}"))
     lost = [d for d in run.detections if d[2] == "lost"]

@@ -22,7 +22,7 @@ from .behaviors import Gains, Track
 from .errors import InputError
 from .mission import Mission, TrackingOptions, check_run_budget
 from .planner import Plan
-from .simulate import Clearance, Faults, Grouping, Separation, simulate
+from .simulate import Clearance, Degeneracy, Faults, Grouping, Separation, simulate
 
 __all__ = ["TrackResult", "Promise", "track", "control_period_for", "TARGET_TOLERANCE"]
 
@@ -280,14 +280,17 @@ def _watch(mission):
         watch.append(Separation(sep if sep is not None else 0.0, tol))
     if mission.constraints.grouping is not None:
         watch.append(Grouping(mission.constraints.grouping))
+    if mission.constraints.min_eigenvalue is not None:
+        watch.append(Degeneracy(mission.constraints.min_eigenvalue))
     return watch
 
 
 def _closest(watch, run):
     """The closest pair of the run: measured at every step, else (a large swarm without a
     separation) at the instants every robot was kept."""
-    if len(watch) > 1:
-        return watch[1].worst + watch[1].separation
+    pair = next((m for m in watch if isinstance(m, Separation)), None)
+    if pair is not None:
+        return pair.worst + pair.separation
     from scipy.spatial import cKDTree
 
     return min((float(cKDTree(q).query(q, k=2)[0][:, 1].min()) for q in run.snapshots.astype(float)
@@ -369,7 +372,7 @@ def promises(mission, result, watch, target_detail=""):
     out.append(Promise("free space", clear.worst >= clear.limit, clear.worst, clear.limit, clear.t_worst,
                        clear.count, f"{clear.count} robots ever outside the free space ({clear.where})"))
     if c.separation is not None:
-        sep = watch[1]
+        sep = next(m for m in watch if isinstance(m, Separation))
         out.append(Promise("separation", sep.worst >= sep.limit, sep.worst, sep.limit, sep.t_worst, sep.count,
                            f"{sep.count} pairs closer than {c.separation:g} ({sep.where})"))
     cont = run.summaries["containment"]
@@ -386,6 +389,11 @@ def promises(mission, result, watch, target_detail=""):
         out.append(Promise("grouping", wide.worst >= wide.limit, wide.worst, wide.limit, wide.t_worst, wide.count,
                            f"{wide.count} integration steps with a pair farther apart than {c.grouping:g} "
                            f"({wide.where})"))
+    if c.min_eigenvalue is not None:
+        flat = next(m for m in watch if isinstance(m, Degeneracy))
+        out.append(Promise("degeneracy", flat.worst >= flat.limit, flat.worst, flat.limit, flat.t_worst, flat.count,
+                           f"{flat.count} integration steps with lambda_min(Sigma) under {c.min_eigenvalue:g} "
+                           f"({flat.where})"))
     lost = ~run.present
     out.append(Promise("robots", not lost.any(), -float(lost.sum()), 0.0, math.nan, int(lost.sum()),
                        f"{int(lost.sum())} robots lost (stopped reporting): {np.flatnonzero(lost)[:10].tolist()}"))

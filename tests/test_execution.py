@@ -457,3 +457,13 @@ def test_wrong_argument_types_are_named_before_planning(tunnel):
                           (dict(faults=gp.Faults(broadcast_noise=0.01, seed=-1)), "faults.seed must be a whole number")):
         with pytest.raises(gp.InputError, match=named):
             gp.execute(tunnel, replan_every=0.25, **kwargs)
+
+
+def test_an_executed_run_measures_the_eigenvalue_floor(tunnel):
+    """With constraints.min_eigenvalue the closed loop watches lambda_min of the counted robots'
+    covariance every control period. At 0.1 the tunnel's plans squeeze the group onto the floor
+    (measured: lambda_min 0.100001 at the narrowest): kept, by less than 1e-4."""
+    floor = tunnel.replace(constraints={**tunnel.constraints.to_dict(), "min_eigenvalue": 0.1})
+    result = gp.execute(floor, replan_every=0.5)
+    flat = next(p for p in result.promises if p.name == "degeneracy")
+    assert flat.kept and result.passed and 0 <= flat.worst < 1e-4

@@ -186,3 +186,24 @@ def test_a_delayed_broadcast_is_predicted_to_the_robots_time(tunnel):
     assert gp.Faults(delay=3).predict and gp.Faults.from_dict(gp.Faults(delay=3, predict=False).to_dict()).predict is False
     with pytest.raises(gp.InputError, match="faults.predict"):
         gp.track(mission, plan, faults=gp.Faults(delay=3, predict="yes"), snapshots=0)
+
+
+def test_a_run_under_the_eigenvalue_floor_breaks_its_promise():
+    """constraints.min_eigenvalue was a plan constraint only: a tracked run never measured it
+    (a run at lambda_min 0.06 against 0.2 reported 'every promise kept'). The zig-zag plan keeps
+    lambda_min >= 0.2; judged against 0.25 its run must break the 'degeneracy' promise, and the
+    monitor (every integration step) is never more optimistic than lambda_min recomputed from the
+    recorded robots at the control instants."""
+    import test_planner
+
+    mission = test_planner._zigzag_with_floor()
+    plan = gp.plan(mission)
+    run = gp.track(mission, plan, control_period=0.05)  # divides the knot spacing 0.75 s
+    flat = next(p for p in run.promises if p.name == "degeneracy")
+    assert run.passed and flat.kept and flat.worst >= -1e-6 * 0.2
+    stricter = mission.replace(constraints={**mission.constraints.to_dict(), "min_eigenvalue": 0.25})
+    run = gp.track(stricter, plan, control_period=0.05)
+    flat = next(p for p in run.promises if p.name == "degeneracy")
+    lam = min(np.linalg.eigvalsh(np.cov(q.T, bias=True))[0] for q in run.simulation.positions)
+    assert not flat.kept and not run.passed and flat.count > 0
+    assert flat.worst <= lam - 0.25 + 1e-12 and lam < 0.2 + 1e-4

@@ -7,7 +7,7 @@ is what it recorded (``to_npz`` / ``from_npz``).
 from .faults import Faults
 from .hold import HOLDS, GroupHold, VelocityHold
 from .integrators import INTEGRATORS, RK4, Euler
-from .monitors import Clearance, Containment, Grouping, Monitor, Separation
+from .monitors import Clearance, Containment, Degeneracy, Grouping, Monitor, Separation
 from .result import RUN_FORMAT, SimulationResult
 from .run import DEFAULT_RECORDED, GroupNode, Recorder, simulate
 

@@ -7,7 +7,7 @@ bound, so that a run can say which promise broke, for how many, by how much and 
 
 import numpy as np
 
-__all__ = ["Monitor", "Containment", "Clearance", "Separation", "Grouping", "diameter"]
+__all__ = ["Monitor", "Containment", "Clearance", "Separation", "Grouping", "Degeneracy", "diameter"]
 
 
 class Monitor:
@@ -201,4 +201,33 @@ class Grouping(Monitor):
         value = self.grouping - diameter(q)
         self.steps_broken += value < self.limit
         self._note(t, value, f"widest pair {self.grouping - value:.6g} apart")
+        return value
+
+
+class Degeneracy(Monitor):
+    """The smallest eigenvalue of the robots' covariance (every step, the robots present); the
+    promise that it stays at or above ``floor`` (the mission's min_eigenvalue) is broken below it
+    by more than 1e-6 relative. Reported as lambda_min minus the floor (> 0 kept)."""
+
+    name = "degeneracy"
+
+    def __init__(self, floor):
+        super().__init__()
+        self.floor = float(floor)
+        self.limit = -1e-6 * self.floor
+        self.steps_broken = 0
+
+    @property
+    def count(self):
+        return self.steps_broken
+
+    def __call__(self, t, q, ids):
+        if len(q) < 2:
+            value = -self.floor  # no spread left to measure
+        else:
+            d = q - q.mean(axis=0)
+            s11, s22, s12 = (np.einsum("i,i->", d[:, a], d[:, b]) / len(q) for a, b in ((0, 0), (1, 1), (0, 1)))
+            value = 0.5 * (s11 + s22) - float(np.hypot(0.5 * (s11 - s22), s12)) - self.floor
+        self.steps_broken += value < self.limit
+        self._note(t, value, f"lambda_min(Sigma) {value + self.floor:.6g}")
         return value
