@@ -525,9 +525,11 @@ def cmd_export(args, rep):
               f"closest pair {report['closest_pair']:.4g} m (dense-grid check)")
         sep = mission.constraints.separation or 0.0
         if report["min_clearance"] < -mission.workspace.tolerance or report["closest_pair"] < sep:
+            for name in report["files"]:  # no unsafe trajectory is left where a loader would find it
+                (out / name).unlink(missing_ok=True)
             raise _Broken(f"the smoothed trajectories break a promise the plan kept: clearance "
                           f"{report['min_clearance']:.4g} m, closest pair {report['closest_pair']:.4g} m (separation "
-                          f"{sep:g} m): use a smaller --smooth")
+                          f"{sep:g} m): use a smaller --smooth (their files were removed)")
     return EXIT_OK
 
 

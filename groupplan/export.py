@@ -22,6 +22,7 @@ free space and the separation on a dense time grid, and its worst values are rep
 """
 
 import pathlib
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,6 +188,8 @@ def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
     mission : Mission
         The plan's mission (its robots, workspace and separation).
     out : path
+        A folder (created if needed). Files ``robot_<n>.csv`` an earlier export left there are
+        removed first, so the folder holds this export's robots only (nothing else is touched).
     robots : sequence of int, optional
         Robot indices to export (default all).
     z, yaw : float
@@ -222,6 +225,9 @@ def crazyswarm(plan, mission, out, *, robots=None, z=1.0, yaw=0.0, smooth=None):
     table[:, :, 17] = z
     table[:, :, 25] = yaw
     files = []
+    for old in out.glob("robot_*.csv"):  # an earlier export's robots (and only those): never a mix of two
+        if re.fullmatch(r"robot_\d+\.csv", old.name) and old.is_file():
+            old.unlink()
     for i, rows in zip(ids, table):  # the files themselves, one per robot
         name = f"robot_{i:0{width}d}.csv"
         write_atomic(out / name, lambda fh, rows=rows: np.savetxt(fh, rows, delimiter=",", fmt="%.17g",

@@ -132,6 +132,28 @@ def test_export_command(tmp_path):
     assert json.loads((out / "plan.json").read_text())["mission"]["robot_radius"] == 0.1
 
 
+def test_an_export_replaces_an_earlier_one_and_an_unsafe_one_is_not_left(tunnel, tmp_path, cli):
+    """Exporting into a folder another export used left that export's robots beside the new
+    ones (robots 5-9 of a 10-robot plan beside a 5-robot one: a loader that globs the folder flies
+    two missions); now the folder holds this export's robots only, and nothing else in it is
+    touched. A smoothed export that breaks a promise (exit 1) leaves no robot files behind."""
+    mission, plan = tunnel
+    out = tmp_path / "cs"
+    gp.export.crazyswarm(plan, mission, out)
+    (out / "notes.txt").write_text("mine")
+    gp.export.crazyswarm(plan, mission, out, robots=[2])
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "robot_002.csv"]
+    # obstacle_field blended over +-0.05 s (half its knot spacing) cuts a corner 1.2 cm into an obstacle
+    from groupplan.results import prepare_folder, write_plan
+
+    field = gp.missions.load("obstacle_field")
+    folder = tmp_path / "planned"
+    write_plan(gp.plan(field), field, prepare_folder(folder))
+    code, _, err = cli("export", folder, "--out", out, "--smooth", "0.05")
+    assert code == 1 and "break a promise" in err and "their files were removed" in err
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
 @pytest.mark.parametrize("spec, named", [
     ("0-99999999999", "is not a robot index or an increasing range"),  # expanded first: MemoryError (exit 4)
     ("", "must be indices and ranges"),  # exported every robot
