@@ -22,6 +22,7 @@ import csv
 import io
 import logging
 import math
+import re
 import time
 from dataclasses import asdict, dataclass, field
 
@@ -34,6 +35,10 @@ __all__ = ["Run", "execute", "run_all", "table", "write_csv", "FAULT_KEYS"]
 
 #: The faults a run may ask for, as fractions and magnitudes (the robots and times drawn from the seed).
 FAULT_KEYS = ("stuck", "lost", "noise", "delay")
+#: Most local worker processes a campaign starts (each is a Python process with its own solver).
+MAX_WORKERS = 256
+#: Seconds to wait for a given scheduler to answer.
+SCHEDULER_TIMEOUT = 10.0
 
 
 @dataclass(frozen=True)
@@ -199,6 +204,10 @@ def run_all(runs, *, scheduler=None, workers=2, local=False, progress=None):
     runs = list(runs)
     if not all(isinstance(r, Run) for r in runs):
         raise InputError("runs must be groupplan.campaign.Run objects")
+    as_whole(workers, "workers", low=1, high=MAX_WORKERS)
+    if scheduler is not None and (not isinstance(scheduler, str) or
+                                  not re.fullmatch(r"(tcp|tls|ucx|ws|wss)://[^\s:/]+:\d{1,5}", scheduler)):
+        raise InputError(f"scheduler must be a dask scheduler address like 'tcp://host:8786'; got {scheduler!r}")
     if local:
         rows = []
         for r in runs:
@@ -222,7 +231,11 @@ def run_all(runs, *, scheduler=None, workers=2, local=False, progress=None):
                                silence_logs=logging.CRITICAL)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, ValueError) as exc:  # unreachable, refused, timed out
+            raise InputError(f"scheduler {scheduler}: cannot connect within {SCHEDULER_TIMEOUT:g} s "
+                             f"({type(exc).__name__}: {exc or 'no answer'})") from None
     try:
         futures = client.map(execute, runs, pure=False)
         if progress is not None:

@@ -59,6 +59,18 @@ def test_runs_are_checked_and_sweeps_override_the_file():
     assert same[0] == same[1] and np.isfinite(same[0])
 
 
+def test_a_bad_scheduler_or_worker_count_is_bad_input():
+    """An address that is not one was dask's "missing port number" ValueError (exit 4); a
+    worker count had no bound (a LocalCluster of that many processes)."""
+    run = gp.campaign.Run("paper_tunnel")
+    for bad in ("garbage", "tcp://host", 8786):
+        with pytest.raises(gp.InputError, match="scheduler must be a dask scheduler address like 'tcp://host:8786'"):
+            gp.campaign.run_all([run], scheduler=bad)
+    for bad in (0, 10**5):
+        with pytest.raises(gp.InputError, match="workers must be"):
+            gp.campaign.run_all([run], workers=bad)
+
+
 def test_without_dask_a_campaign_says_what_to_install(monkeypatch, capsys):
     # dask is an optional extra: its absence is a one-line error naming the extra, not an internal error
     import sys

@@ -350,6 +350,8 @@ def _edited(src, dst, name, edit):
     ("run.npz", lambda d: d.update(robot_ids=d["robot_ids"] + 10**9), ("show",), "'robot_ids' is inconsistent"),
     ("run.npz", lambda d: d.update(positions=d["positions"][:, :3]), ("show",), "'positions' is inconsistent"),
     ("run.npz", lambda d: d.update(positions=d["positions"] * np.nan), ("show",), "'positions' is inconsistent"),
+    # a meta that is not an object was an AttributeError (exit 4)
+    ("run.npz", lambda d: d.update(meta=np.array("5")), ("show",), "its meta field holds int '5'"),
     ("summary.json", lambda d: d.update(track="x"), ("show",), "'track' must be a table"),
 ])
 def test_edited_results_are_bad_input_for_every_command(cli, tracked, tmp_path, name, edit, commands, named):

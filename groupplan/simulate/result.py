@@ -157,6 +157,9 @@ class SimulationResult:
             raise SavedResultError(f"{path}: not a readable run file ({type(exc).__name__}: {exc})") from exc
         try:
             meta = json.loads(str(data.pop("meta")))
+            if not isinstance(meta, dict):
+                raise SavedResultError(f"{path}: its meta field holds {type(meta).__name__} {str(meta)[:40]!r}; "
+                                       f"expected the run's description (a JSON object)")
             if meta.get("format") != RUN_FORMAT:
                 raise SavedResultError(f"{path}: format {meta.get('format')!r}; expected {RUN_FORMAT!r}")
             monitors = {name: data.pop(f"monitor:{name}") for name in meta["monitor_names"]}
