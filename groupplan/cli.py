@@ -22,6 +22,7 @@ import os
 import pathlib
 import sys
 import time
+import warnings
 
 import numpy as np
 
@@ -631,6 +632,10 @@ def build_parser():
     return parser
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"groupplan: warning: {message}", file=sys.stderr, flush=True)
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["bench"]:  # the benchmark script has its own options, --help included
@@ -651,7 +656,9 @@ def main(argv=None):
             with contextlib.redirect_stdout(sys.stderr):
                 return args.run(args, rep)
     try:
-        return run()
+        with warnings.catch_warnings():  # a warning is one line too, without Python's file and source line
+            warnings.showwarning = _one_line_warning
+            return run()
     except _Broken as exc:
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_BROKEN
@@ -662,7 +669,8 @@ def main(argv=None):
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except OSError as exc:
-        print(f"groupplan: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        print(f"groupplan: {exc.filename}: {exc.strerror or exc}" if exc.filename else f"groupplan: {exc}",
+              file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
         print("groupplan: interrupted (no partial result file was left under its final name)", file=sys.stderr)

@@ -68,12 +68,15 @@ class ConvexPolygon:
         nxt = np.roll(edges, -1, axis=0)
         cross = edges[:, 0] * nxt[:, 1] - edges[:, 1] * nxt[:, 0]
         area2 = float(np.sum(v[:, 0] * np.roll(v[:, 1], -1) - np.roll(v[:, 0], -1) * v[:, 1]))
-        tol = 1e-12 * scale**2
+        # a turn's sine within rounding of zero: 1e-12, or what coordinates of this magnitude leave
+        # of the shortest edge (a 12 m box at x = 1e8 was "collinear" against 1e-12 scale^2)
+        sine = max(1e-12, 16 * np.finfo(float).eps * scale / float(lengths.min()))
+        tol = sine * lengths * np.roll(lengths, -1)
         if area2 < 0 and np.all(cross < tol):
             raise InputError(f"{name}: vertices are in clockwise order; list them counter-clockwise", key=name)
         if np.any(cross <= tol):
             k = int(np.argmin(cross))
-            what = "collinear with its neighbours" if abs(cross[k]) <= tol else "a reflex (inward) corner"
+            what = "collinear with its neighbours" if abs(cross[k]) <= tol[k] else "a reflex (inward) corner"
             raise InputError(f"{name}: not convex: vertex {(k + 1) % len(v)} is {what}", key=name)
         # every turn is to the left; the outline is simple (convex) iff the turns add up to one
         # full turn: a five-pointed star turns twice
@@ -390,8 +393,12 @@ class Workspace:
 
     @property
     def tolerance(self):
-        """Positions within this of a boundary count as on it (1e-9 of the workspace's size)."""
-        return 1e-9 * self.extent
+        """Positions within this of a boundary count as on it: 1e-9 of the workspace's size, plus
+        the rounding of coordinates of its magnitude (64 ulps: a corridor at x = 1e6, as UTM
+        coordinates are, has positions rounded to 1e-10 m and their differences to more)."""
+        if getattr(self, "_magnitude", None) is None:
+            self._magnitude = float(np.abs(np.vstack([c.vertices for c in self.free_cells])).max())
+        return 1e-9 * self.extent + 64 * np.finfo(float).eps * self._magnitude
 
     def __repr__(self):
         lo, hi = self.bounds.vertices.min(axis=0), self.bounds.vertices.max(axis=0)

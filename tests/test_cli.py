@@ -448,3 +448,19 @@ def test_tracking_into_the_plans_own_folder_never_loses_the_plan(planned, tmp_pa
     assert code != 0 and "outside" in err
     again = gp.results.read_plan(folder)[0]
     assert again.energy == gp.results.read_plan(out)[0].energy  # the plan it read is still there
+
+
+def test_a_warning_is_one_line(cli, tmp_path, monkeypatch):
+    """A Python warning (an inaccurate plan, say) was printed with its file, line number and source
+    line: three lines of stderr, even with --quiet. It is one line, 'groupplan: warning: ...'."""
+    import warnings
+
+    import groupplan.cli as cli_module
+
+    def cmd(args, rep):
+        warnings.warn("IPOPT stopped at an acceptable but not optimal point", stacklevel=2)
+        return 0
+
+    monkeypatch.setattr(cli_module, "cmd_show", cmd)
+    code, _, err = cli("show", tmp_path, "--no-animation")
+    assert code == 0 and err == "groupplan: warning: IPOPT stopped at an acceptable but not optimal point\n"

@@ -763,3 +763,15 @@ def test_the_planners_gap_to_an_obstacle_is_the_convex_distance():
         assert np.array_equal(batch, [convex_gap(p, obstacle) for p in polys])
         seg = polys[:, :2]
         assert np.array_equal(convex_gaps(seg, obstacle), [convex_gap(p, obstacle) for p in seg])
+
+
+def test_polygons_far_from_the_origin_are_judged_by_their_own_size():
+    """A 12 m x 9 m box at x = 1e8 was refused as "not convex: vertex 1 is collinear with its
+    neighbours" (the tolerance was 1e-12 of the coordinates squared: 1e4 m^2 against a corner of
+    108 m^2). Convexity is judged by the turn's sine now, to the rounding such coordinates leave;
+    a vertex that is collinear is still refused there."""
+    for offset in (0.0, 1e6, 1e8):
+        box = ConvexPolygon([[offset, 0.0], [offset + 12.0, 0.0], [offset + 12.0, 9.0], [offset, 9.0]])
+        assert np.allclose(box.A @ [offset + 6.0, 4.5] - box.b, [-4.5, -6.0, -4.5, -6.0])
+        with pytest.raises(InputError, match="vertex 1 is collinear with its neighbours"):
+            ConvexPolygon([[offset, 0.0], [offset + 6.0, 0.0], [offset + 12.0, 0.0], [offset + 12.0, 9.0]])

@@ -207,3 +207,25 @@ def test_a_run_under_the_eigenvalue_floor_breaks_its_promise():
     lam = min(np.linalg.eigvalsh(np.cov(q.T, bias=True))[0] for q in run.simulation.positions)
     assert not flat.kept and not run.passed and flat.count > 0
     assert flat.worst <= lam - 0.25 + 1e-12 and lam < 0.2 + 1e-4
+
+
+def _offset_mission(offset):
+    """Five robots past a disc, every coordinate moved by ``offset`` along x (UTM-sized numbers)."""
+    q = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.4]]) + [offset, 0.0]
+    box = [[offset - 2.0, offset + 10.0], [-4.0, 5.0]]
+    return gp.Mission(q, gp.Target(mu=[offset + 8.0, 0.5], Sigma=[[0.2, 0.0], [0.0, 0.2]]), 2.0,
+                      gp.Workspace(bounds=box, discs=[gp.Disc([offset + 4.0, 3.5], 0.8)]), robot_radius=0.05,
+                      constraints=gp.Constraints(separation=0.2), solver=gp.SolverOptions(intervals=20))
+
+
+def test_a_mission_far_from_the_origin_keeps_its_promises():
+    """The same mission at x = 0 and x = 1e6 (a UTM easting): at 1e6 its run was 'broken', the
+    group 5e-9 outside its own ellipse against a tolerance of 1e-9 (the rounding of coordinates
+    of that size, not a fault); the tolerances now include that rounding. The plan is the same
+    (energy to 1e-9: the offset costs about 10 digits of the positions' 16)."""
+    near = _offset_mission(0.0)
+    far = _offset_mission(1e6)
+    a, b = gp.plan(near), gp.plan(far)
+    assert b.energy == pytest.approx(a.energy, rel=1e-9)
+    run = gp.track(far, b)
+    assert run.passed, [p.line() for p in run.broken]

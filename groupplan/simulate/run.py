@@ -241,7 +241,7 @@ class ClosedLoop:
         self.node = GroupNode(abstraction, behavior, faults, n_rob)
         self.rec = Recorder(n_per, n_sub, Tc, self.h, record, n_rob, d, abstraction.size,
                             np.linspace(0.0, n_per * Tc, snapshots))
-        self.containment = Containment(abstraction, rho, n_rob)
+        self.containment = Containment(abstraction, rho, n_rob, tolerance=_containment_tolerance(abstraction, q))
         self.monitors = tuple(monitors)
         self.monitor_values = {m.name: np.full(n_per * n_sub + 1, np.nan) for m in self.monitors}
         self.present = np.ones(n_rob, bool)
@@ -387,3 +387,15 @@ class ClosedLoop:
             n_robots=self.q.shape[0], control_period=self.Tc, dt=self.h, integrator=integrator, faults=self.faults,
             hold=self.holder.name, monitors=self.monitor_values, summaries=summaries, snapshot_t=rec.snapshot_t,
             snapshots=rec.snapshots, stuck=self.stuck.copy(), speed=rec.speed)
+
+
+def _containment_tolerance(abstraction, q):
+    """Relative rounding of the containment margin: 1e-9, or what coordinates of the robots'
+    magnitude leave of the group's size (64 ulps of the largest coordinate, four times the start's
+    to allow for the way, over the start's smallest standard deviation): a group 0.5 m across at
+    x = 1e6, as UTM coordinates are, measured 5e-9 outside its own ellipse."""
+    _, Sigma, _ = abstraction.moments(q)
+    lam = float(np.linalg.eigvalsh(np.atleast_2d(np.asarray(Sigma, float)))[0])
+    if not lam > 0:
+        return 1e-9
+    return max(1e-9, 64 * np.finfo(float).eps * 4 * float(np.abs(q).max()) / np.sqrt(lam))
