@@ -13,7 +13,7 @@ position (eq. 13 / 34).
 
 import numpy as np
 
-from ._validate import as_positions
+from ._validate import as_positions, as_real
 from .abstraction import as_abstraction
 from .behaviors import as_gains
 from .control import robot_velocity
@@ -53,6 +53,7 @@ class Controller:
 
     def command(self, t, g):
         """``g_dot_cmd = K (g_d(t) - g) + g_dot_d(t)`` (eq. 24-27) for a measured group state g."""
+        t = as_real(t, "t")
         g_dot = np.asarray(self.reference.rate(t), dtype=float)
         if self._K is None:
             return g_dot

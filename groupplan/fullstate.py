@@ -21,6 +21,7 @@ true price of this group plan relative to the best motion of the individual robo
 
 import numpy as np
 
+from ._validate import as_positive, as_whole
 from .errors import InputError
 from .pairs import interval_minimum
 from .planner.nlp import NLP
@@ -187,12 +188,21 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
         ``separation`` (the exact closest pair over every interval, or None): the feasible
         solution of least energy, else the last one.
     """
+    from .mission import MAX_INTERVALS, Mission
+
+    if not isinstance(mission, Mission):
+        raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
+    K = as_whole(K, "K", low=1, high=MAX_INTERVALS)
+    rounds = as_whole(rounds, "rounds", low=1, high=100)
+    time_limit = as_positive(time_limit, "time_limit")
     q0 = mission.q0
     N = q0.shape[0]
     if N > FULL_STATE_MAX_ROBOTS:
         raise InputError(f"full_state_optimum: N = {N} robots; at most {FULL_STATE_MAX_ROBOTS} (its size grows like "
                          f"N^2 K)")
-    T = mission.T if T is None else T
+    T = mission.T if T is None else as_positive(T, "T")
+    if T is None:
+        raise InputError("full_state_optimum needs a horizon: the mission's T is free, so give T")
     if warm_start is None:
         warm_start = _straight_lines(mission, K, T)
     knots = np.asarray(warm_start, dtype=float)

@@ -15,7 +15,7 @@ scale about the moving mean.
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import as_positive
+from ._validate import as_positive, as_real, as_whole
 from .abstraction import as_abstraction
 
 __all__ = ["spd_sqrt", "transport_map", "wasserstein2_squared", "geodesic_energy", "Geodesic"]
@@ -47,6 +47,7 @@ def wasserstein2_squared(g0: ArrayLike, g1: ArrayLike, d: int, abstraction) -> f
 
 def geodesic_energy(g0: ArrayLike, g1: ArrayLike, T: float, n_robots: int, d: int, abstraction) -> float:
     """Minimum total robot energy ``N W2^2 / T`` of any motion from g0 to g1 in time T."""
+    n_robots = as_whole(n_robots, "n_robots", low=1)
     return n_robots * wasserstein2_squared(g0, g1, d, abstraction) / as_positive(T, "T")
 
 
@@ -71,7 +72,8 @@ class Geodesic:
         return self.abstraction.dim
 
     def affine(self, t):
-        s = float(np.clip(float(t) / self.T, 0.0, 1.0))
+        """``(mu(t), M(t))``; t before 0 or after T is the start or the end (the robots hold)."""
+        s = float(np.clip(as_real(t, "t") / self.T, 0.0, 1.0))
         return (1 - s) * self.mu0 + s * self.mu1, (1 - s) * np.eye(self.dim) + s * self.T_map
 
     def __call__(self, t):
@@ -79,7 +81,7 @@ class Geodesic:
         return self.abstraction.pack_spread(mu, self.abstraction.moved_spread(self.S0, M))
 
     def rate(self, t):
-        t = float(t)
+        t = as_real(t, "t")
         if t < 0 or t >= self.T:
             return np.zeros(self.abstraction.size)
         _, M = self.affine(t)

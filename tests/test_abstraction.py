@@ -158,7 +158,7 @@ def test_more_bad_arguments_raise(paper_q0):
         gp.law_gain([0, 0, 1, 2, 1], np.zeros(5), 2, "covariance")
     with pytest.raises(gp.InputError, match="g: Sigma must be positive definite"):
         gp.decoupled_velocity(paper_q0, np.zeros(5), g=[0, 0, -1, 0, 1])
-    with pytest.raises(gp.InputError, match="Sigma must be positive definite for eq. \\(13\\)"):
+    with pytest.raises(gp.InputError, match="Sigma must be positive definite; its smallest eigenvalue is 0"):
         gp.paper_gain_2d(np.array([[1.0, 1.0], [1.0, 1.0]]), [1, 0, 0])
     with pytest.raises(gp.DegenerateConfigurationError):
         gp.containment_margin([[0, 0], [1, 1], [2, 2], [3, 3]], 3.0, "covariance")

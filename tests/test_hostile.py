@@ -591,3 +591,76 @@ def test_simulate_collinear_robots_is_an_input_error():
     out = run_isolated(lambda: gp.simulate(q, behavior, 1.0))
     _assert_raised(out, "ValueError", "simulate(collinear q)")
     assert not out["is"]["RuntimeError"], f"simulate(collinear q): {_outcome(out)} (a RuntimeError)"
+
+
+# ---- the library's own functions, called with wrong arguments: InputError naming the argument
+def _tunnel_plan():
+    mission = gp.missions.load("paper_tunnel")
+    return mission, gp.plan(mission)
+
+
+_API_PLAN = []
+
+
+def _plan_call(fn):
+    def call():
+        if not _API_PLAN:
+            _API_PLAN.append(_tunnel_plan())
+        return fn(*_API_PLAN[0])
+    return call
+
+
+_I = np.eye(2)
+_Q = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+_G0 = gp.pack([0.0, 0.0], _I, "covariance")
+
+API_CASES = [
+    # raised numpy's LinAlgError, a matmul ValueError or "not enough values to unpack"
+    ("lyapunov-strings", lambda: gp.lyapunov_gain("x", "y"), "Sigma must be numeric"),
+    ("lyapunov-sizes", lambda: gp.lyapunov_gain(_I, np.eye(3)), "Sigma_dot must have shape (2, 2)"),
+    ("paper-gain-matrix-rate", lambda: gp.paper_gain_2d(_I, _I), "Sigma_dot must have shape (3,)"),
+    ("mahalanobis-singular", lambda: gp.mahalanobis(_Q, [0.5, 0.5], np.zeros((2, 2))), "Sigma must be positive definite"),
+    ("mahalanobis-negative", lambda: gp.mahalanobis(_Q, [0.5, 0.5], -_I), "Sigma must be positive definite"),
+    ("mahalanobis-mu-size", lambda: gp.mahalanobis(_Q, [0.5, 0.48, 0.0], _I), "mu must have shape (2,)"),
+    ("pack-mu-size", lambda: gp.pack([0, 0, 0], _I, "covariance"), "Sigma must have shape (3, 3)"),
+    # returned NaN, or a silently truncated or wrong result
+    ("lyapunov-zero", lambda: gp.lyapunov_gain(np.zeros((2, 2)), _I), "Sigma must be positive definite"),
+    ("lyapunov-asymmetric", lambda: gp.lyapunov_gain([[1.0, 0.5], [0.0, 1.0]], _I), "Sigma must be symmetric"),
+    ("paper-gain-nan-rate", lambda: gp.paper_gain_2d(_I, [np.nan, 0, 0]), "Sigma_dot must be finite"),
+    ("paper-gain-asymmetric", lambda: gp.paper_gain_2d([[1.0, 0.5], [0.0, 1.0]], [1, 0, 1]), "Sigma must be symmetric"),
+    ("pack-truncates-3x3", lambda: gp.pack([0, 0], np.eye(3), "covariance"), "Sigma must have shape (2, 2)"),
+    ("pack-nan-mu", lambda: gp.pack([0, np.nan], _I, "covariance"), "mu must be finite"),
+    ("pack-asymmetric", lambda: gp.pack([0, 0], [[1.0, 0.5], [0.0, 1.0]], "covariance"), "Sigma must be symmetric"),
+    ("unpack-indefinite", lambda: gp.unpack([0, 0, 1, 0, -1], 2, "covariance"), "g: Sigma must be positive definite"),
+    ("geodesic-energy-no-robots", lambda: gp.geodesic_energy(_G0, _G0, 1.0, 0, 2, "covariance"), "n_robots must be >= 1"),
+    ("geodesic-energy-negative", lambda: gp.geodesic_energy(_G0, _G0, 1.0, -5, 2, "covariance"), "n_robots must be >= 1"),
+    ("geodesic-array-t", lambda: gp.Geodesic(_G0, _G0, 1.0)(np.array([0, 0.5])), "t must be a number"),
+    ("geodesic-nan-t", lambda: gp.Geodesic(_G0, _G0, 1.0)(np.nan), "t must be a finite number"),
+    ("plan-string-times", _plan_call(lambda m, p: p.robot_positions("a")), "times must be numbers"),
+    ("plan-2d-times", _plan_call(lambda m, p: p.robot_positions(np.zeros((2, 2)))), "1-D sequence"),
+    ("plan-nan-time", _plan_call(lambda m, p: p(np.nan)), "t must be finite"),
+    ("plan-nan-times", _plan_call(lambda m, p: p.robot_positions([np.nan])), "times must be finite"),
+    ("plan-array-call", _plan_call(lambda m, p: p(np.array([0.0, 0.5]))), "use sample(times) for many"),
+    ("plan-exact-below", _plan_call(lambda m, p: p.closest_pair(exact_below=-1)), "exact_below must be >= 0"),
+    # memory: 24 GB and the OOM killer, a 75 GiB allocation
+    ("plan-2e8-positions", _plan_call(lambda m, p: p.robot_positions(np.linspace(0, 2, 5_000_000).repeat(4))),
+     "at most 10,000,000"),
+    ("track-1e9-snapshots", _plan_call(lambda m, p: gp.track(m, p, snapshots=10**9)), "at most 100,000 snapshots"),
+    ("controller-nan-t", _plan_call(lambda m, p: gp.Controller(p, gains=gp.Gains(1.0, 1.0, abstraction="variance"))
+                                    .step(np.nan, m.q0)), "t must be a finite number"),
+    # a ZeroDivisionError, and arguments accepted whatever they were
+    ("full-state-no-intervals", _plan_call(lambda m, p: gp.full_state_optimum(m, 0)), "K must be >= 1"),
+    ("full-state-nan-time", _plan_call(lambda m, p: gp.full_state_optimum(m, 2, time_limit=np.nan)),
+     "time_limit must be a finite number"),
+    ("full-state-no-rounds", _plan_call(lambda m, p: gp.full_state_optimum(m, 2, rounds=-1)), "rounds must be >= 1"),
+]
+
+
+@pytest.mark.parametrize("call, named", [pytest.param(c, n, id=i) for i, c, n in API_CASES])
+def test_public_functions_refuse_bad_arguments_naming_them(call, named):
+    """Each of these raised an error from numpy or Python (LinAlgError, IndexError, TypeError,
+    ZeroDivisionError, MemoryError), returned NaN, or returned a silently truncated result. Each
+    is now the library's InputError naming the argument and what was expected."""
+    with pytest.raises(gp.InputError) as err:
+        call()
+    assert named in str(err.value), str(err.value)

@@ -99,23 +99,31 @@ def vector_size(d: int, abstraction: "Abstraction | str") -> int:
 
 
 def pack(mu: ArrayLike, Sigma: ArrayLike, abstraction: "Abstraction | str") -> np.ndarray:
-    """Group vector ``g`` from ``mu`` (d,) and ``Sigma`` (d, d) in the package's row order."""
-    mu = np.asarray(mu, dtype=float)
-    return as_abstraction(abstraction, mu.size).pack(mu, Sigma)
+    """Group vector ``g`` from ``mu`` (d,) and a symmetric ``Sigma`` (d, d) in the package's row
+    order (a state, or a rate ``(mu_dot, Sigma_dot)``: definiteness is :func:`unpack`'s check)."""
+    from .._validate import as_array
+    from .covariance import _symmetric
+
+    mu = as_array(mu, (None,), "mu")
+    return as_abstraction(abstraction, mu.size).pack(mu, _symmetric(Sigma, "Sigma", mu.size))
 
 
 def unpack(g: ArrayLike, d: int, abstraction: "Abstraction | str") -> tuple:
-    """Split a group vector into ``(mu, S)``: S is Sigma (d, d) or sigma (a float)."""
+    """Split a group vector (a point of G: a positive definite spread) into ``(mu, S)``: S is
+    Sigma (d, d) or sigma (a float)."""
     ab = as_abstraction(abstraction, d)
-    from .._validate import as_vector
-
-    return ab.unpack(as_vector(g, ab.size, "g"))
+    return ab.unpack(ab.check_state(g, "g"))
 
 
 def mahalanobis(q: ArrayLike, mu: ArrayLike, Sigma: ArrayLike) -> np.ndarray:
-    """Squared normalised distances ``m_i = d_i^T Sigma^{-1} d_i``, (N,)."""
+    """Squared normalised distances ``m_i = d_i^T Sigma^{-1} d_i``, (N,), for a mean mu (d,) and a
+    symmetric positive definite Sigma (d, d)."""
+    from .._validate import as_array
+    from .covariance import _symmetric
+
     q = as_positions(q)
-    return Covariance(q.shape[1]).normalised_spread(q, np.asarray(mu, float), np.asarray(Sigma, float))
+    d = q.shape[1]
+    return Covariance(d).normalised_spread(q, as_array(mu, (d,), "mu"), _symmetric(Sigma, "Sigma", d, definite=True))
 
 
 def containment_rho(q: ArrayLike, abstraction: "Abstraction | str" = "covariance", mode: str = "invariant") -> float:

@@ -17,7 +17,7 @@ gives the printed one, for the record).
 
 import numpy as np
 
-from .._validate import as_vector, check_choice
+from .._validate import as_array, as_float_array, as_vector, check_choice
 from ..errors import DegenerateConfigurationError, InputError
 from .base import DEGENERACY_TOLERANCE, Abstraction, lambda_min_2x2
 
@@ -38,6 +38,24 @@ STEP_FLOOR = 1e-3
 _TRIU = {d: np.triu_indices(d) for d in (1, 2, 3)}
 
 
+def _symmetric(S, name, d=None, *, definite=False):
+    """S as a finite symmetric (d, d) float array (to 1e-12 of its size); with ``definite``,
+    positive definite."""
+    arr = as_float_array(S, name)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or (d is not None and arr.shape[0] != d) or \
+            not 1 <= arr.shape[0] <= 3:
+        want = f"({d}, {d})" if d is not None else "(d, d) with d = 1, 2 or 3"
+        raise InputError(f"{name} must have shape {want}; got {arr.shape}")
+    arr = as_array(arr, arr.shape, name)
+    if np.abs(arr - arr.T).max() > 1e-12 * max(1.0, float(np.abs(arr).max())):
+        raise InputError(f"{name} must be symmetric; got {arr.tolist()}")
+    if definite:
+        low = float(np.linalg.eigvalsh(arr)[0])
+        if not low > 0:
+            raise InputError(f"{name} must be positive definite; its smallest eigenvalue is {low:.6g}")
+    return 0.5 * (arr + arr.T)
+
+
 def paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
     """Gain matrix A of eq. (13) with the coefficients b_ij of eq. (14)-(19).
 
@@ -56,6 +74,12 @@ def paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
     (2, 2) ndarray
         ``A`` with ``u_i = mu_dot + A (q_i - mu)``.
     """
+    return _paper_gain_2d(_symmetric(Sigma, "Sigma", 2, definite=True), as_vector(Sigma_dot, 3, "Sigma_dot"),
+                          printed=printed)
+
+
+def _paper_gain_2d(Sigma, Sigma_dot, *, printed=False):
+    """:func:`paper_gain_2d` on checked arguments (the law's own path)."""
     # Python floats: this is O(1) work, and numpy scalar arithmetic would dominate it
     (s1, s2), (_, s3) = np.asarray(Sigma, dtype=float).tolist()
     ds1, ds2, ds3 = np.asarray(Sigma_dot, dtype=float).tolist()
@@ -78,7 +102,14 @@ def lyapunov_gain(Sigma, Sigma_dot):
     """Symmetric A with ``A Sigma + Sigma A = Sigma_dot``, any dimension (docs/design.md sec. 2).
 
     Solved in the eigenbasis ``Sigma = V diag(l) V^T``: ``A = V [(V^T Sigma_dot V)_jk / (l_j + l_k)] V^T``.
+    Sigma must be symmetric positive definite and Sigma_dot symmetric, of one size.
     """
+    Sigma = _symmetric(Sigma, "Sigma", definite=True)
+    return _lyapunov_gain(Sigma, _symmetric(Sigma_dot, "Sigma_dot", Sigma.shape[0]))
+
+
+def _lyapunov_gain(Sigma, Sigma_dot):
+    """:func:`lyapunov_gain` on checked arguments (the law's own path)."""
     lam, V = np.linalg.eigh(Sigma)
     C = V.T @ Sigma_dot @ V
     A = V @ (C / (lam[:, None] + lam[None, :])) @ V.T
@@ -184,9 +215,9 @@ class Covariance(Abstraction):
         if method == "closed_form" and d != 2:
             raise InputError(f"method='closed_form' (eq. 13) exists for d = 2 only; got d = {d}")
         if d == 2 and method != "lyapunov":
-            return g_dot[:d], paper_gain_2d(S, g_dot[2:])
+            return g_dot[:d], _paper_gain_2d(S, g_dot[2:])
         _, Sd = self.unpack(np.concatenate([np.zeros(d), g_dot[d:]]))
-        return g_dot[:d], lyapunov_gain(S, Sd)
+        return g_dot[:d], _lyapunov_gain(S, Sd)
 
     def velocities_from_moments(self, mu, Sigma, dev, g_dot, *, method="auto"):
         """The law's velocities, computed accurately for ill-conditioned groups.

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .._validate import as_positions
+from .._validate import as_positions, as_whole
 from ..abstraction import as_abstraction
 from ..errors import InputError, SavedResultError
 
@@ -19,6 +19,10 @@ PLAN_FORMAT = "groupplan.plan/2"
 SUCCESS = ("optimal", "inaccurate")
 #: Up to this many robots the closest pair of a plan is computed exactly (a lower bound above).
 EXACT_PAIRS_BELOW = 20_000
+#: Most times one call evaluates the plan at.
+MAX_TIMES = 10_000_000
+#: Most robot positions (or velocities) one call returns: 10^8 of them are 1.5 GiB.
+MAX_POSITIONS = 100_000_000
 
 
 def exact_energy(times, mu, Phi, Sigma0, n_robots):
@@ -160,9 +164,28 @@ class Plan:
                 f"energy={self.energy:.6g}, bound={self.bound!r}, solve={self.solve_time:.3g} s)")
 
     # ------------------------------------------------------------------ evaluation
+    def _times(self, times, name="times"):
+        """``times`` as a 1-D float array of at most :data:`MAX_TIMES` finite numbers."""
+        try:
+            t = np.asarray(times, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{name} must be numbers (seconds); got {type(times).__name__}") from None
+        if t.ndim > 1 or t.size > MAX_TIMES:
+            raise InputError(f"{name} must be one time or a 1-D sequence of at most {MAX_TIMES:,}; got shape "
+                             f"{t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise InputError(f"{name} must be finite; got {t.ravel()[~np.isfinite(t.ravel())][:3].tolist()}")
+        return t
+
+    def _one_time(self, t):
+        if np.ndim(t) != 0:
+            raise InputError(f"t must be one time (s); got shape {np.shape(t)}: use sample(times) for many")
+        return self._times(t, "t")
+
     def _locate(self, t):
-        """Interval index j, fraction s and length h for times t (array)."""
-        t = np.clip(np.asarray(t, dtype=float), 0.0, self.T)
+        """Interval index j, fraction s and length h for times t (array); a time before 0 or after T
+        is the plan's start or end (the robots hold there)."""
+        t = np.clip(self._times(t), 0.0, self.T)
         # a t within rounding of a knot belongs to the interval that starts there
         tol = 1e-9 * self.knot_spacing
         j = np.clip(np.searchsorted(self.times, t + tol, side="right") - 1, 0, self.K - 1)
@@ -180,7 +203,7 @@ class Plan:
 
     def affine(self, t):
         """``(mu(t), Phi(t))``: robots at ``mu(t) + Phi(t) d_i(0)``."""
-        mu, Phi = self.affine_many([float(t)])
+        mu, Phi = self.affine_many([float(self._one_time(t))])
         return mu[0], Phi[0]
 
     def sample(self, times):
@@ -190,7 +213,7 @@ class Plan:
 
     def sample_rates(self, times):
         """Group velocities at many times, (M, n) (zero outside [0, T))."""
-        t = np.atleast_1d(np.asarray(times, dtype=float))
+        t = np.atleast_1d(self._times(times))
         j, s, h = self._locate(t)
         Phi = (1 - s)[:, None, None] * self.Phi[j] + s[:, None, None] * self.Phi[j + 1]
         dmu = (self.mu[j + 1] - self.mu[j]) / h[:, None]
@@ -202,10 +225,10 @@ class Plan:
         return out
 
     def __call__(self, t):
-        return self.sample([float(t)])[0]
+        return self.sample([float(self._one_time(t))])[0]
 
     def rate(self, t):
-        return self.sample_rates([float(t)])[0]
+        return self.sample_rates([float(self._one_time(t))])[0]
 
     def knots(self):
         """Group vectors at the knots, (K + 1, n)."""
@@ -232,13 +255,22 @@ class Plan:
         ``q0``: start positions with the plan's start moments (default: the mission's robots).
         """
         dev = self._deviations(q0)
+        self._check_size(times, dev)
         mu, Phi = self.affine_many(times)
         return mu[:, None, :] + np.einsum("nj,mij->mni", dev, Phi)
+
+    def _check_size(self, times, dev):
+        n = np.atleast_1d(self._times(times)).size * dev.shape[0]
+        if n > MAX_POSITIONS:
+            raise InputError(f"{n:,} robot positions asked for ({dev.shape[0]:,} robots x "
+                             f"{n // max(dev.shape[0], 1):,} times); at most {MAX_POSITIONS:,} at once (about "
+                             f"{MAX_POSITIONS * 16 / 2**30:.0f} GiB): ask for fewer times per call")
 
     def robot_velocities(self, times, q0=None):
         """Every robot's planned velocity, (M, N, 2) (constant within an interval; zero after T)."""
         dev = self._deviations(q0)
-        t = np.atleast_1d(np.asarray(times, dtype=float))
+        self._check_size(times, dev)
+        t = np.atleast_1d(self._times(times))
         j, _, h = self._locate(t)
         dmu = (self.mu[j + 1] - self.mu[j]) / h[:, None]
         dP = (self.Phi[j + 1] - self.Phi[j]) / h[:, None, None]
@@ -262,6 +294,7 @@ class Plan:
 
         from ..pairs import closest_pairs
 
+        as_whole(exact_below, "exact_below", low=0)
         dev = self._deviations(q0)
         if dev.shape[0] <= exact_below:
             best = (np.inf, np.nan, None)

@@ -30,6 +30,10 @@ __all__ = ["simulate", "ClosedLoop", "GroupNode", "Recorder", "DEFAULT_RECORDED"
 
 #: Robots whose trajectories are recorded when ``record`` is not given: all up to this N.
 DEFAULT_RECORDED = 1000
+#: Most snapshots a run keeps (every robot's position at evenly spaced instants), and most robot
+#: positions over all of them (10^8 are 0.8 GB as float32).
+MAX_SNAPSHOTS = 100_000
+MAX_SNAPSHOT_POSITIONS = 100_000_000
 
 
 class GroupNode:
@@ -203,6 +207,9 @@ def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float =
     rho = containment_rho(q, ab, bound)  # raises DegenerateConfigurationError (bad input) at t = 0
     if isinstance(snapshots, bool) or not isinstance(snapshots, (int, np.integer)) or snapshots < 0:
         raise InputError(f"snapshots must be a whole number >= 0; got {snapshots!r}")
+    if snapshots > MAX_SNAPSHOTS or snapshots * n_rob > MAX_SNAPSHOT_POSITIONS:
+        raise InputError(f"snapshots = {snapshots:,} of {n_rob:,} robots; at most {MAX_SNAPSHOTS:,} snapshots and "
+                         f"{MAX_SNAPSHOT_POSITIONS:,} robot positions in all (they are kept in memory)")
     loop = ClosedLoop(q, behavior, ab, holder, Tc, n_sub, n_per, faults=faults, stuck=stuck, drops=drops, rho=rho,
                       record=_recorded(record, n_rob), snapshots=int(snapshots), monitors=monitors)
     for k in range(n_per):
