@@ -171,6 +171,11 @@ def _schema_error(data, source):
         msg = f"this combination of keys is not allowed: {keys}" + (f"; expected: {described}" if described else "")
     if err.validator == "maxLength":
         msg = f"at most {err.validator_value:,} characters (a documented limit); got {len(err.instance):,}"
+    if err.validator in ("minItems", "maxItems") and isinstance(err.instance, list):
+        bound = "at least" if err.validator == "minItems" else "at most"
+        described = _describe(problem_schema(), list(err.absolute_path))
+        msg = (f"{bound} {err.validator_value} entries; got {len(err.instance)}" +
+               (f" ({described})" if described else ""))
     return ProblemFileError(f"{source}: {_key(err.absolute_path)}: {msg}")
 
 

@@ -96,3 +96,12 @@ def test_generated_robots_are_seeded(tmp_path):
 def test_schema_file_is_plain_json():
     path = pathlib.Path(gp.__file__).parent / "problem_schema.json"
     assert json.loads(path.read_text())["title"].startswith("groupplan")
+
+
+def test_too_few_robots_says_how_many_are_needed():
+    """Two robots were refused as "robots.positions: [[0, 0], [1, 0]] is too short", not saying
+    what is enough."""
+    data = {"abstraction": "variance", "robots": {"positions": [[0, 0], [1, 0]]}, "horizon": {"T": 1},
+            "target": {"mu": [1, 1], "sigma": 1}, "workspace": {"bounds": [[-5, 5], [-5, 5]]}}
+    with pytest.raises(gp.ProblemFileError, match=r"robots\.positions: at least 3 entries; got 2"):
+        gp.problem_from_dict(data)
