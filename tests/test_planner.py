@@ -347,6 +347,38 @@ def test_a_target_spread_under_the_eigenvalue_floor_is_refused_before_solving():
         gp.plan(gp.problem_from_dict(data))
 
 
+def _two_rings(Sigma):
+    """72 robots on two rings (48 at 2 m, 24 at 1 m) to a target of the given covariance, with
+    separation 0.15: the target's spread fixes the formation up to a rotation."""
+    a, b = 2 * np.pi * np.arange(48) / 48, 2 * np.pi * (np.arange(24) + 0.5) / 24 + 0.1 - np.pi / 24
+    q = np.vstack([2 * np.column_stack([np.cos(a), np.sin(a)]), np.column_stack([np.cos(b), np.sin(b)])])
+    return gp.Mission(q, gp.Target(mu=[16.0, 1.0], Sigma=Sigma), 8.0, gp.Workspace(bounds=[[-3, 21], [-6, 7]]),
+                      robot_radius=0.05, constraints=gp.Constraints(separation=0.15), solver=gp.SolverOptions(intervals=8))
+
+
+def test_a_target_whose_every_orientation_breaks_the_separation_is_refused():
+    """Target Sigma [[1.5, 0.6], [0.6, 0.8]]: Phi = S^(1/2) R S0^(-1/2), and over every rotation R
+    the closest pair is at most 0.145 apart (an independent scan: 3600 angles of brute-force
+    pairs) against a separation of 0.15. IPOPT spent 5 s to call it "probably infeasible" at
+    the closest pairs at t = 8; the precheck proves it (a bound on the turn between its 360
+    orientations) and names the target. A target that some rotation keeps apart is not refused."""
+    from scipy.linalg import sqrtm
+
+    bad = _two_rings([[1.5, 0.6], [0.6, 0.8]])
+    dev = bad.q0 - bad.q0.mean(axis=0)
+    S0 = np.cov(bad.q0.T, bias=True)
+    A, B = np.real(sqrtm(np.array([[1.5, 0.6], [0.6, 0.8]]))), np.linalg.inv(np.real(sqrtm(S0)))
+    scan = max(pdist(dev @ (A @ np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) @ B).T).min()
+               for t in np.linspace(0, np.pi, 3600))
+    assert scan < 0.15
+    with pytest.raises(gp.InfeasibleProblemError, match=r"target: its spread fixes the formation up to a rotation, "
+                                                        r"and every rotation puts two robots closer than "
+                                                        r"constraints\.separation = 0\.15"):
+        gp.plan(bad)
+    good = _two_rings([[1.8, 0.3], [0.3, 1.2]])
+    gp.planner.precheck._check_state_pairs(good, gp.planner.ocp.Start.of(good), good.target)  # no proof: passes
+
+
 def test_a_target_region_outside_every_free_cell_is_refused_before_solving():
     """s_bend with its target a region above the last leg (y from 9.0 to 12.0 m; the leg ends at
     8.7 m): no robot can end inside it. IPOPT took 130 iterations (3.5 s) to report the corridor,

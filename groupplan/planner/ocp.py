@@ -943,7 +943,8 @@ class GroupOCP:
             return InfeasibleProblemError(
                 f"planning failed ({plan.ipopt_status}): violated at IPOPT's last iterate{tried}: {what}; the mission "
                 f"is probably infeasible there (a narrower cell than the group can pass, an obstacle in the way, a "
-                f"speed limit or horizon too short for the distance){floor}")
+                f"speed limit or horizon too short for the distance), or it needs more than solver.intervals = "
+                f"{self.K} straight steps to turn through its cells{floor}")
         return SolverError(f"planning failed: IPOPT returned {plan.ipopt_status} (status {plan.status!r}) after "
                            f"{plan.iterations} iterations; try more solver.intervals or solver.verbose = true")
 

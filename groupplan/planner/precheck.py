@@ -259,9 +259,56 @@ def check_states(mission, start, enclosure):
                     f"overlap: radius {room:.4g}; a robot needs {mission.robot_radius:g})")
         if state.spread is not None:
             _check_floor(mission, start, state)
+            _check_state_pairs(mission, start, state)
         if state.has_state:
             out[state.name] = fitting_cells(mission, start, enclosure, state, state.name)
     return out
+
+
+#: Up to this many robots the pairs of a state with a given spread are checked before solving
+#: (a k-d tree for each of STATE_PAIR_ANGLES orientations when no orientation keeps them apart).
+STATE_PAIRS_MAX_ROBOTS = 2000
+STATE_PAIR_ANGLES = 360
+
+
+def _check_state_pairs(mission, start, state):
+    """A state whose spread puts two robots closer than the separation in every orientation: no
+    plan can reach it. The spread fixes the map up to a rotation, ``Phi = S^(1/2) R S0^(-1/2)``
+    (det Phi > 0: the planned maps never flip), so the formation there is one of a circle of
+    formations (R and -R give the same distances: angles in [0, pi)). Refused only on a proof:
+    at each sampled angle the closest pair v, grown by how far the map can move within half the
+    spacing (``|S^(1/2)| |S0^(-1/2)| delta |v|``), stays under the separation."""
+    from scipy.spatial import cKDTree
+
+    from ..geodesic import spd_sqrt
+
+    sep, ab = mission.constraints.separation, mission.abstraction
+    if sep is None or start.n > STATE_PAIRS_MAX_ROBOTS or start.n < 2:
+        return
+    tol = mission.workspace.tolerance
+    if ab.preserves_shape:  # one scale: the closest pair scales with it
+        phi = float(ab.transport_map(ab.spread_of(start.Sigma0), state.spread)[0, 0])
+        if phi * start.l_min < sep - tol:
+            raise InfeasibleProblemError(
+                f"{state.name}: its spread scales the formation by {phi:.4g}, putting the closest robots "
+                f"{phi * start.l_min:.4g} apart, less than constraints.separation = {sep:g}: no plan can end there")
+        return
+    A, B = spd_sqrt(np.asarray(state.spread, float)), np.linalg.inv(spd_sqrt(start.Sigma0))
+    reach = float(np.linalg.norm(A, 2) * np.linalg.norm(B, 2)) * np.pi / (2 * STATE_PAIR_ANGLES)
+    best = 0.0
+    for theta in (np.arange(STATE_PAIR_ANGLES) + 0.5) * np.pi / STATE_PAIR_ANGLES:
+        c, s_ = np.cos(theta), np.sin(theta)
+        pts = start.dev @ (A @ np.array([[c, -s_], [s_, c]]) @ B).T
+        dist, idx = cKDTree(pts).query(pts, k=2)
+        k = int(np.argmin(dist[:, 1]))
+        v = float(np.linalg.norm(start.dev[k] - start.dev[idx[k, 1]]))
+        if dist[k, 1] + reach * v >= sep - tol:
+            return  # this window of orientations may keep every pair apart: no proof
+        best = max(best, float(dist[k, 1]))
+    raise InfeasibleProblemError(
+        f"{state.name}: its spread fixes the formation up to a rotation, and every rotation puts two robots closer "
+        f"than constraints.separation = {sep:g} (at most {best:.4g} apart, over {STATE_PAIR_ANGLES} orientations "
+        f"with the turn between them bounded): no plan can end there")
 
 
 def _check_floor(mission, start, state):
