@@ -361,6 +361,11 @@ def cmd_execute(args, rep, mission):
     if not_here:
         raise InputError(f"{', '.join(not_here)}: not with --replan (it plans itself, and its robots hold their "
                          f"velocity over each control period)")
+    no_figures = [flag for flag, given in (("--no-figures", args.no_figures), ("--no-animation", args.no_animation))
+                  if given]
+    if no_figures:  # accepted and meaningless before
+        raise InputError(f"{', '.join(no_figures)}: not with --replan (it writes summary.json only: its promises, "
+                         f"detections and re-plans)")
     _check_tracking_args(args, mission)
     detection = Detection(periods=args.detect_periods)
     try:  # before anything is planned or printed

@@ -199,7 +199,10 @@ def _robot_positions(rob):
         xs, ys = np.meshgrid(np.arange(nx) * gcfg["spacing"], np.arange(ny) * gcfg["spacing"])
         q0 = np.column_stack([xs.ravel(), ys.ravel()]) + np.asarray(gcfg["origin"], float)
         if gcfg.get("jitter", 0) > 0:
-            q0 = q0 + np.random.default_rng(rob.get("seed", 0)).uniform(-gcfg["jitter"], gcfg["jitter"], q0.shape)
+            if "seed" not in rob:  # a seed was taken as 0, silently
+                raise InputError("robots.seed: a jittered grid is drawn at random and needs a seed (robots.seed = 0, "
+                                 "say), so that the file gives the same robots every time", key="robots.seed")
+            q0 = q0 + np.random.default_rng(rob["seed"]).uniform(-gcfg["jitter"], gcfg["jitter"], q0.shape)
         elif "seed" in rob:
             raise InputError("robots.seed: a grid without jitter has nothing to draw (give robots.grid.jitter, or "
                              "drop the seed)", key="robots.seed")

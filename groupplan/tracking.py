@@ -257,6 +257,12 @@ def _settings(mission, plan, control_period, dt, gains):
         step = as_positive(dt, "dt")
     else:
         step = cfg.dt if cfg.dt is not None and control_period is None else Tc / 4
+        n = Tc / step
+        if round(n) < 1 or abs(n - round(n)) > 1e-9 * n:  # the file's dt against a period it did not set
+            raise InputError(f"tracking.dt = {step:g} s must divide the control period, {Tc:.9g} s here (the largest "
+                             f"<= {TrackingOptions.DEFAULT_PERIOD:g} s that divides the plan's knot spacing, as the "
+                             f"file sets no tracking.control_period): give both, or a dt that divides it",
+                             key="tracking.dt")
     # the arguments within the same limits as the mission file's settings
     check_run_budget(plan.T, mission.n_robots, Tc, step, prefix="", pairs=mission.constraints.separation is not None)
     if gains is None:

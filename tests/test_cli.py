@@ -278,6 +278,7 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cl
         (("track", PAPER, "--replan", "0.25", "--dt", "0.001", "--out", tmp_path / "r"), "--dt"),
         (("track", PAPER, "--replan", "0.25", "--plan", out, "--out", tmp_path / "r"), "--plan"),
         (("track", PAPER, "--replan", "0.25", "--hold", "group", "--out", tmp_path / "r"), "--hold"),
+        (("track", PAPER, "--replan", "0.25", "--no-figures", "--out", tmp_path / "r"), "--no-figures: not with --replan"),
         (("track", PAPER, "--plan", out, "--buffer", "0.03", "--out", tmp_path / "t"), "--buffer"),
         (("track", PAPER, "--plan", out, "--detect-periods", "3", "--out", tmp_path / "t"), "--detect-periods"),
         # 1.9 s periods would end the 2 s run at 3.8 s (refused before planning)

@@ -454,10 +454,11 @@ def test_wrong_argument_types_are_named_before_planning(tunnel):
     for kwargs, named in ((dict(detection={"periods": 2}), "detection must be a groupplan.Detection"),
                           (dict(faults={"stuck": [1]}), "faults must be a groupplan.Faults"),
                           (dict(gains=(2, 2)), "gains must be a groupplan.Gains"),
-                          (dict(faults=gp.Faults(stuck=(1,), stuck_at=100.0)), "at or after the end of the run"),
-                          (dict(faults=gp.Faults(broadcast_noise=0.01, seed=-1)), "faults.seed must be a whole number")):
+                          (dict(faults=gp.Faults(stuck=(1,), stuck_at=100.0)), "at or after the end of the run")):
         with pytest.raises(gp.InputError, match=named):
             gp.execute(tunnel, replan_every=0.25, **kwargs)
+    with pytest.raises(gp.InputError, match="faults.seed must be a whole number"):  # at construction now
+        gp.Faults(broadcast_noise=0.01, seed=-1)
 
 
 def test_an_executed_run_measures_the_eigenvalue_floor(tunnel):

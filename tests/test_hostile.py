@@ -358,6 +358,8 @@ CORPUS += [
 # ---- 7. degenerate geometry
 CORPUS += [
     case("geom-grid-jitter-nan", ed("grid", ("robots.grid.jitter", NAN)), "robots.grid.jitter"),
+    # a jitter without a seed was drawn from seed 0, silently
+    case("geom-grid-jitter-no-seed", ed("grid", ("robots.seed", DELETE)), "robots.seed"),
     case("geom-duplicate-polygon", ed("covariance", ("workspace.polygons", [SQUARE, SQUARE])),
          "workspace.polygons[1]", cli=True),
     case("geom-pentagram-obstacle", ed("covariance", ("workspace.polygons", [star(6.0, -2.5, 1.0)])),
@@ -653,6 +655,13 @@ API_CASES = [
     ("full-state-nan-time", _plan_call(lambda m, p: gp.full_state_optimum(m, 2, time_limit=np.nan)),
      "time_limit must be a finite number"),
     ("full-state-no-rounds", _plan_call(lambda m, p: gp.full_state_optimum(m, 2, rounds=-1)), "rounds must be >= 1"),
+    # faults were checked only when a run used them, and a robot named twice was accepted
+    ("faults-stuck-number", lambda: gp.Faults(stuck=-0.5), "faults.stuck must be a sequence"),
+    ("faults-nan-noise", lambda: gp.Faults(broadcast_noise=np.nan), "faults.broadcast_noise must be a finite number"),
+    ("faults-fractional-delay", lambda: gp.Faults(delay=1.5), "faults.delay must be a whole number"),
+    ("faults-offset-string", lambda: gp.Faults(initial_offset="x"), "faults.initial_offset must be a finite vector"),
+    ("faults-stuck-twice", _plan_call(lambda m, p: gp.track(m, p, faults=gp.Faults(stuck=(1, 1)))),
+     "faults.stuck names a robot more than once"),
 ]
 
 

@@ -236,7 +236,8 @@ def test_bad_settings_raise():
     tr = paper_track()
     with pytest.raises(gp.InputError, match="whole number of control periods"):
         gp.simulate(PAPER_Q0, tr, 1.005, control_period=0.01)
-    with pytest.raises(gp.InputError, match="control_period / dt must be a whole number"):
+    with pytest.raises(gp.InputError, match=r"dt must divide the control period .*got control_period = 0\.01 s, "
+                                            r"dt = 0\.003 s \(3\.33333 steps\)"):
         gp.simulate(PAPER_Q0, tr, 1.0, control_period=0.01, dt=0.003)
     with pytest.raises(gp.InputError, match="integrator must be one of"):
         gp.simulate(PAPER_Q0, tr, 1.0, integrator="rk45")

@@ -229,3 +229,14 @@ def test_a_mission_far_from_the_origin_keeps_its_promises():
     assert b.energy == pytest.approx(a.energy, rel=1e-9)
     run = gp.track(far, b)
     assert run.passed, [p.line() for p in run.broken]
+
+
+def test_a_file_step_that_does_not_divide_the_default_period_names_the_key(tunnel):
+    """``[tracking] dt = 0.5`` without a control period: the default period is 0.01 s, and the
+    message was "control_period / dt must be a whole number; got 0.009999999999999986 / 0.5",
+    naming no key. It names tracking.dt, the period it met and why that period."""
+    mission, plan = tunnel
+    odd = mission.replace(tracking={"dt": 0.03})
+    with pytest.raises(gp.InputError, match=r"tracking\.dt = 0\.03 s must divide the control period, 0\.01 s here") as err:
+        gp.track(odd, plan)
+    assert err.value.key == "tracking.dt"

@@ -70,8 +70,11 @@ class Faults:
             if isinstance(when, (int, float, np.integer, np.floating)) and not isinstance(when, bool) and when >= T:
                 raise InputError(f"{name}: {when:g} s is at or after the end of the run (T = {T:g} s)")
 
-    def checked(self, n_robots, d):
-        """``(stuck mask (N,), dropouts [(time, ids)] sorted)``, validating every field."""
+    def __post_init__(self):
+        self._check_fields()
+
+    def _check_fields(self):
+        """Every field that can be checked without the robots (at construction, not at first use)."""
         as_positive(self.broadcast_noise, "faults.broadcast_noise", allow_zero=True)
         if isinstance(self.delay, bool) or not isinstance(self.delay, (int, np.integer)) or self.delay < 0:
             raise InputError(f"faults.delay must be a whole number of control periods >= 0; got {self.delay!r}")
@@ -84,6 +87,14 @@ class Faults:
         for name in ("stuck", "dropouts"):
             if not isinstance(getattr(self, name), (list, tuple, range, np.ndarray)):
                 raise InputError(f"faults.{name} must be a sequence; got {getattr(self, name)!r}")
+        if self.initial_offset is not None:
+            off = np.asarray(self.initial_offset)
+            if off.dtype.kind not in "iuf" or off.ndim != 1 or not np.isfinite(off).all():
+                raise InputError(f"faults.initial_offset must be a finite vector; got {self.initial_offset!r}")
+
+    def checked(self, n_robots, d):
+        """``(stuck mask (N,), dropouts [(time, ids)] sorted)``, validating every field."""
+        self._check_fields()
         stuck = np.zeros(n_robots, bool)
         stuck[_robots(self.stuck, "faults.stuck", n_robots)] = True
         drops = []
@@ -133,4 +144,6 @@ def _robots(ids, what, n_robots):
     ids = arr.astype(int) if arr.size else np.zeros(0, int)
     if ids.size and (ids.min() < 0 or ids.max() >= n_robots):
         raise InputError(f"{what} must be robot indices in [0, {n_robots - 1}]; got {ids.tolist()}")
+    if np.unique(ids).size != ids.size:
+        raise InputError(f"{what} names a robot more than once: {ids.tolist()[:20]}")
     return ids

@@ -225,7 +225,8 @@ def _steps(control_period, dt, t_final):
     h = Tc if dt is None else as_positive(dt, "dt")
     n_sub = int(round(Tc / h))
     if n_sub < 1 or abs(n_sub * h - Tc) > 1e-9 * Tc:
-        raise InputError(f"control_period / dt must be a whole number; got {Tc} / {h} = {Tc / h:.6g}")
+        raise InputError(f"dt must divide the control period (a whole number of steps a period); got "
+                         f"control_period = {Tc:.9g} s, dt = {h:.9g} s ({Tc / h:.6g} steps)")
     t_final = as_positive(t_final, "t_final")
     n_per = int(round(t_final / Tc))
     if abs(n_per * Tc - t_final) > 1e-9 * max(1.0, t_final):
