@@ -348,6 +348,9 @@ def _edited(src, dst, name, edit):
     ("plan.json", lambda d: d.update(cells=[99] * len(d["cells"])), ("show", "export", "track"), "plan's cells"),
     ("plan.json", lambda d: d.update(zzz=1), ("show", "export"), "Additional properties are not allowed"),
     ("plan.json", lambda d: d.update(status="infeasible"), ("export",), "only a successful plan"),
+    # g_knots were written and never read: a negative variance in them passed every command
+    ("plan.json", lambda d: d["g_knots"][1].__setitem__(2, -1.0), ("show", "export", "track"), "g_knots: are not"),
+    ("plan.json", lambda d: d.update(iterations=10**30), ("show", "export"), "iterations: must be a whole number"),
     ("run.npz", lambda d: d.update(robot_ids=d["robot_ids"] + 10**9), ("show",), "'robot_ids' is inconsistent"),
     ("run.npz", lambda d: d.update(positions=d["positions"][:, :3]), ("show",), "'positions' is inconsistent"),
     ("run.npz", lambda d: d.update(positions=d["positions"] * np.nan), ("show",), "'positions' is inconsistent"),

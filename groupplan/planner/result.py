@@ -389,13 +389,25 @@ class Plan:
         energy = exact_energy(times, mu, Phi, Sigma0, int(data["n_robots"]))
         if not math.isclose(energy, float(data["energy"]), rel_tol=1e-6, abs_tol=1e-9):
             bad("energy", f"{data['energy']} does not match the planned motion's exact energy {energy:.9g}")
-        return cls(times=times, mu=mu, Phi=Phi, Sigma0=Sigma0, abstraction=data["abstraction"],
+        iterations = data.get("iterations", 0)
+        if isinstance(iterations, bool) or not isinstance(iterations, int) or not 0 <= iterations <= 10**9:
+            bad("iterations", f"must be a whole number of IPOPT iterations; got {str(iterations)[:40]}")
+        plan = cls(times=times, mu=mu, Phi=Phi, Sigma0=Sigma0, abstraction=data["abstraction"],
                    n_robots=int(data["n_robots"]), energy=float(data["energy"]), status=data["status"],
-                   ipopt_status=data.get("ipopt_status", ""), iterations=int(data.get("iterations", 0)),
+                   ipopt_status=data.get("ipopt_status", ""), iterations=iterations,
                    build_time=float(data.get("build_time", 0.0)), solve_time=float(data.get("solve_time", 0.0)),
                    margins=data.get("margins", {}), cells=cells, bound=data.get("bound", "hull"), rho=data.get("rho"),
                    objective=float(data["objective"]) if data.get("objective") is not None else math.nan,
                    info=data.get("info", {}), q0=q0)
+        if "g_knots" in data:  # written for readers of the file: it must be the motion's own group states
+            try:
+                g = np.asarray(data["g_knots"], float)
+            except (TypeError, ValueError):
+                g = None
+            want = plan.knots()
+            if g is None or g.shape != want.shape or not np.allclose(g, want, rtol=1e-9, atol=1e-9 * np.abs(want).max()):
+                bad("g_knots", "are not the group states of the planned motion (mu and Phi with Sigma0): an edited file?")
+        return plan
 
 
 def _jsonable(obj):
