@@ -158,6 +158,23 @@ def _close_pairs(knots, sep, factor):
     return out
 
 
+def _checked_args(mission, K, T, rounds, time_limit):
+    """full_state_optimum's arguments, checked: ``(K, T, rounds, time_limit)``."""
+    from .mission import MAX_INTERVALS, Mission
+
+    if not isinstance(mission, Mission):
+        raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
+    N = mission.q0.shape[0]
+    if N > FULL_STATE_MAX_ROBOTS:
+        raise InputError(f"full_state_optimum: N = {N} robots; at most {FULL_STATE_MAX_ROBOTS} (its size grows like "
+                         f"N^2 K)")
+    T = mission.T if T is None else as_positive(T, "T")
+    if T is None:
+        raise InputError("full_state_optimum needs a horizon: the mission's T is free, so give T")
+    return (as_whole(K, "K", low=1, high=MAX_INTERVALS), T, as_whole(rounds, "rounds", low=1, high=100),
+            as_positive(time_limit, "time_limit"))
+
+
 def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None, rounds=8, time_limit=60.0):
     """Minimum total energy over all N*d robot coordinates (no abstraction), CasADi + IPOPT.
 
@@ -188,21 +205,9 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
         ``separation`` (the exact closest pair over every interval, or None): the feasible
         solution of least energy, else the last one.
     """
-    from .mission import MAX_INTERVALS, Mission
-
-    if not isinstance(mission, Mission):
-        raise InputError(f"mission must be a groupplan.Mission; got {type(mission).__name__}")
-    K = as_whole(K, "K", low=1, high=MAX_INTERVALS)
-    rounds = as_whole(rounds, "rounds", low=1, high=100)
-    time_limit = as_positive(time_limit, "time_limit")
+    K, T, rounds, time_limit = _checked_args(mission, K, T, rounds, time_limit)
     q0 = mission.q0
     N = q0.shape[0]
-    if N > FULL_STATE_MAX_ROBOTS:
-        raise InputError(f"full_state_optimum: N = {N} robots; at most {FULL_STATE_MAX_ROBOTS} (its size grows like "
-                         f"N^2 K)")
-    T = mission.T if T is None else as_positive(T, "T")
-    if T is None:
-        raise InputError("full_state_optimum needs a horizon: the mission's T is free, so give T")
     if warm_start is None:
         warm_start = _straight_lines(mission, K, T)
     knots = np.asarray(warm_start, dtype=float)

@@ -205,11 +205,7 @@ def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float =
     stuck, drops = faults.checked(n_rob, d)
     q = faults.apply_initial(q)
     rho = containment_rho(q, ab, bound)  # raises DegenerateConfigurationError (bad input) at t = 0
-    if isinstance(snapshots, bool) or not isinstance(snapshots, (int, np.integer)) or snapshots < 0:
-        raise InputError(f"snapshots must be a whole number >= 0; got {snapshots!r}")
-    if snapshots > MAX_SNAPSHOTS or snapshots * n_rob > MAX_SNAPSHOT_POSITIONS:
-        raise InputError(f"snapshots = {snapshots:,} of {n_rob:,} robots; at most {MAX_SNAPSHOTS:,} snapshots and "
-                         f"{MAX_SNAPSHOT_POSITIONS:,} robot positions in all (they are kept in memory)")
+    _check_snapshots(snapshots, n_rob)
     loop = ClosedLoop(q, behavior, ab, holder, Tc, n_sub, n_per, faults=faults, stuck=stuck, drops=drops, rho=rho,
                       record=_recorded(record, n_rob), snapshots=int(snapshots), monitors=monitors)
     for k in range(n_per):
@@ -395,6 +391,14 @@ class ClosedLoop:
             n_robots=self.q.shape[0], control_period=self.Tc, dt=self.h, integrator=integrator, faults=self.faults,
             hold=self.holder.name, monitors=self.monitor_values, summaries=summaries, snapshot_t=rec.snapshot_t,
             snapshots=rec.snapshots, stuck=self.stuck.copy(), speed=rec.speed)
+
+
+def _check_snapshots(snapshots, n_rob):
+    if isinstance(snapshots, bool) or not isinstance(snapshots, (int, np.integer)) or snapshots < 0:
+        raise InputError(f"snapshots must be a whole number >= 0; got {snapshots!r}")
+    if snapshots > MAX_SNAPSHOTS or snapshots * n_rob > MAX_SNAPSHOT_POSITIONS:
+        raise InputError(f"snapshots = {snapshots:,} of {n_rob:,} robots; at most {MAX_SNAPSHOTS:,} snapshots and "
+                         f"{MAX_SNAPSHOT_POSITIONS:,} robot positions in all (they are kept in memory)")
 
 
 def _containment_tolerance(abstraction, q):
