@@ -158,6 +158,37 @@ def _close_pairs(knots, sep, factor):
     return out
 
 
+def _far_origin(mission):
+    """The robots' mean, rounded, when the coordinates are 100x the workspace's size or more (there
+    IPOPT's absolute tolerances meet positions with ten digits used by their magnitude: at x = 5e5
+    it stopped with "search direction becomes too small" at the optimum); else None."""
+    c = np.round(mission.q0.mean(axis=0))
+    return c if np.abs(c).max() > 100 * mission.workspace.extent else None
+
+
+def _shifted(mission, offset):
+    """The mission with every position moved by ``offset`` (robots, target, waypoints, workspace)."""
+    from .problem import problem_from_dict
+
+    d = mission.to_dict()
+    off = np.asarray(offset, float)
+    move = lambda pts: (np.asarray(pts, float) + off).tolist()  # noqa: E731
+    d["robots"] = {"positions": move(mission.q0)}
+    ws = d["workspace"]
+    ws["bounds"] = (np.asarray(ws["bounds"], float) + off[:, None]).tolist()
+    for key in ("corridor", "polygons"):
+        if key in ws:
+            ws[key] = [move(cell) for cell in ws[key]]
+    for disc in ws.get("discs", []):
+        disc["center"] = move(disc["center"])
+    for state in [d["target"], *d.get("waypoints", [])]:
+        if "mu" in state:
+            state["mu"] = move(state["mu"])
+        if "region" in state:
+            state["region"] = move(state["region"])
+    return problem_from_dict(d)
+
+
 def _checked_args(mission, K, T, rounds, time_limit):
     """full_state_optimum's arguments, checked: ``(K, T, rounds, time_limit)``."""
     from .mission import MAX_INTERVALS, Mission
@@ -206,6 +237,13 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
         solution of least energy, else the last one.
     """
     K, T, rounds, time_limit = _checked_args(mission, K, T, rounds, time_limit)
+    shift = _far_origin(mission)
+    if shift is not None:  # far from the origin (UTM-sized coordinates): solved about the robots' mean
+        moved = full_state_optimum(_shifted(mission, -shift), K, constrained=constrained, T=T, rounds=rounds,
+                                   time_limit=time_limit, warm_start=None if warm_start is None else
+                                   np.asarray(warm_start, dtype=float) - shift)
+        moved["q"] = moved["q"] + shift
+        return moved
     q0 = mission.q0
     N = q0.shape[0]
     if warm_start is None:

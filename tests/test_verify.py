@@ -261,3 +261,21 @@ def test_verify_and_export_name_bad_arguments(gather, tmp_path):
         gp.export.crazyswarm(plan, mission, tmp_path / "a_file")
     with pytest.raises(gp.InputError, match="a folder; give the file"):
         gp.export.knot_table(plan, mission, tmp_path)
+
+
+def test_the_full_state_optimum_far_from_the_origin_is_the_one_at_the_origin():
+    """16 robots translated in free space at x = 5e5 (a UTM easting): the full-state solve,
+    started at the answer, stopped with IPOPT's "search direction becomes too small" (its
+    tolerances are absolute, the positions have six fewer digits to spare) and verify failed a
+    correct plan (exit 1). It is solved about the robots' mean now: the same energy as at the
+    origin, N W2^2 / T = 16 * 16^2 / 8 = 512 (to 1e-9), and a success."""
+    def mission(x0):
+        xs, ys = np.meshgrid(np.arange(4.0), np.arange(4.0))
+        q = np.column_stack([xs.ravel(), ys.ravel()]) + [x0 - 1.5, -1.5]
+        return gp.Mission(q, gp.Target(mu=[x0 + 16.0, 0.0], Sigma=[[1.25, 0.0], [0.0, 1.25]]), 8.0,
+                          gp.Workspace(bounds=[[x0 - 4.0, x0 + 20.0], [-5.0, 5.0]]), solver=gp.SolverOptions(intervals=40))
+
+    near, far = gp.full_state_optimum(mission(0.0), 40), gp.full_state_optimum(mission(5e5), 40)
+    assert near["success"] and far["success"]
+    assert far["energy"] == pytest.approx(512.0, rel=1e-9) and near["energy"] == pytest.approx(512.0, rel=1e-9)
+    assert np.allclose(far["q"] - [5e5, 0.0], near["q"], atol=1e-6)

@@ -307,8 +307,8 @@ def _check_state_pairs(mission, start, state):
         best = max(best, float(dist[k, 1]))
     raise InfeasibleProblemError(
         f"{state.name}: its spread fixes the formation up to a rotation, and every rotation puts two robots closer "
-        f"than constraints.separation = {sep:g} (at most {best:.4g} apart, over {STATE_PAIR_ANGLES} orientations "
-        f"with the turn between them bounded): no plan can end there")
+        f"than constraints.separation = {sep:g} (the best of {STATE_PAIR_ANGLES} orientations keeps them "
+        f"{best:.4g} apart, and the turn between orientations is bounded): no plan can end there")
 
 
 def _check_floor(mission, start, state):
