@@ -235,6 +235,7 @@ def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
         mu[-1] += 3.0
         d["mu"] = mu.tolist()
         d["energy"] = exact_energy(np.array(d["times"]), mu, np.array(d["Phi"]), np.array(d["Sigma0"]), d["n_robots"])
+        d.pop("g_knots")  # written for readers and checked against the motion: a consistent edit drops it
 
     path = _tamper(out, tmp_path, move)
     res = run("verify", PAPER, "--plan", path, "--no-full-state")
