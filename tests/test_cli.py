@@ -31,6 +31,7 @@ def planned(tmp_path_factory):
     return out, res
 
 
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_plan_writes_everything_and_verifies(planned):
     out, res = planned
     assert res.returncode == 0, res.stderr
@@ -54,6 +55,7 @@ def test_plan_writes_everything_and_verifies(planned):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_track_and_show_reuse_the_saved_plan(planned, tmp_path):
     out, _ = planned
     res = run("track", PAPER, "--plan", out, "--out", tmp_path / "k4", "--K-mu", "4", "--no-animation", "--json")
@@ -132,6 +134,7 @@ def test_missing_plan_file_is_bad_input(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_verify_command_exit_status(planned):
     out, _ = planned
     res = run("verify", PAPER, "--plan", out, "--json", "--no-full-state")
@@ -142,6 +145,7 @@ def test_verify_command_exit_status(planned):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_a_run_that_breaks_a_promise_exits_1_and_says_which(planned, tmp_path):
     """Noise, a delay and 10 % stuck robots: whatever breaks (here the containment and the target)
     gives exit 1 and a last line that names the promise, the count, the worst value and the time;
@@ -158,6 +162,7 @@ def test_a_run_that_breaks_a_promise_exits_1_and_says_which(planned, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_a_wall_across_the_tunnel_exits_1(planned, tmp_path):
     out, _ = planned
     walled = tmp_path / "walled.toml"
@@ -195,6 +200,7 @@ def _tamper(src, tmp_path, change):
     pytest.param(lambda d: d.update(format="groupplan.plan/1"), "format", id="old-format"),
     pytest.param(lambda d: d["Phi"].__setitem__(5, [[1.0, 2.0], [0.5, 1.0]]), "Phi", id="singular-phi"),
 ])
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_tampered_plans_are_refused_naming_the_field(planned, tmp_path, change, field):
     out, _ = planned
     path = _tamper(out, tmp_path, change)
@@ -204,6 +210,7 @@ def test_tampered_plans_are_refused_naming_the_field(planned, tmp_path, change, 
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_non_json_numbers_and_truncated_files_are_refused(planned, tmp_path):
     out, _ = planned
     text = (out / "plan.json").read_text()
@@ -223,6 +230,7 @@ def test_non_json_numbers_and_truncated_files_are_refused(planned, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
     """A saved plan whose final mean moved by (3, 3), its energy recomputed: consistent enough to be
     tracked, but verify compares the plan with the mission and exits 1 naming plan_target."""
@@ -243,6 +251,7 @@ def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_a_reused_folder_holds_one_run(planned, tmp_path):
     """Planning B with --no-track into A's folder removes A's run and verification; show then
     refuses the folder instead of drawing B's plan with A's robots."""
@@ -270,6 +279,7 @@ def test_version():
     assert res.returncode == 0 and res.stdout.startswith("groupplan 0.")
 
 
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cli):
     """Each of these was silently ignored (or crashed with exit 4, --smooth with a knot table):
     one line naming the option and exit 2 now."""
@@ -308,6 +318,7 @@ def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path
 
 
 @pytest.mark.slow  # executes or tracks whole runs: over a second
+@pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_no_predict_applies_a_delayed_command_as_received(planned, tmp_path, cli):
     """--no-predict reaches the run: with a 3-period delay the paper tunnel's robots, applying the
     late command as received, miss the target (exit 1, named); predicted (the default) they reach it
@@ -436,13 +447,14 @@ def test_a_plan_the_law_cannot_realise_is_refused_on_load(cli, tracked, tmp_path
     assert code == 2 and named in err, err
 
 
-def test_tracking_into_the_plans_own_folder_never_loses_the_plan(planned, tmp_path, cli):
+def test_tracking_into_the_plans_own_folder_never_loses_the_plan(tmp_path, cli):
     """``track --plan DIR --out DIR``: the folder was cleaned before the plan was checked against
     the mission and before the run, so a refused mission (another robot count) or a run that
     failed (noise that puts the broadcasts outside G) left DIR empty, its plan.json deleted. Now
     the plan is checked first (exit 2, nothing touched) and written back before the run."""
-    out, _ = planned
-    folder = tmp_path / "pt"
+    out, folder = tmp_path / "planned", tmp_path / "pt"
+    code, _, err = cli("plan", PAPER, "--out", out, "--no-verify", "--no-figures", "--quiet")  # a plan and its run
+    assert code == 0, err
     shutil.copytree(out, folder)
     before = (folder / "plan.json").read_bytes()
     other = ROOT / "problems" / "s_bend.toml"

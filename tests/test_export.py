@@ -132,6 +132,7 @@ def test_export_command(tmp_path):
     assert json.loads((out / "plan.json").read_text())["mission"]["robot_radius"] == 0.1
 
 
+@pytest.mark.slow  # plans obstacle_field: a few seconds
 def test_an_export_replaces_an_earlier_one_and_an_unsafe_one_is_not_left(tunnel, tmp_path, cli):
     """Exporting into a folder another export used left that export's robots beside the new
     ones (robots 5-9 of a 10-robot plan beside a 5-robot one: a loader that globs the folder flies
