@@ -144,6 +144,7 @@ def test_full_state_reference_is_per_robot_and_exact_between_knots():
     assert "a lower bound of the true price" in check.detail
 
 
+@pytest.mark.slow  # full-state IPOPT solves: about 5 s
 def test_the_full_state_reference_scales_with_the_horizon():
     """Time scaling: q(t) -> q(t T0 / T) maps every feasible motion of horizon T0 to one of
     horizon T with the same geometry (paper_tunnel has no speed limit) and energy x T0 / T, so
@@ -182,6 +183,7 @@ def disc_room():
     return gp.problem_from_dict(data)
 
 
+@pytest.mark.slow  # full-state IPOPT solves: about 5 s
 def test_a_full_state_motion_counts_only_if_it_keeps_every_pair_apart():
     """The reference adds pair rows only for the pairs that came close; one round from straight
     lines ends with a pair 0.077 apart (separation 0.2), which used to count as the optimum and
