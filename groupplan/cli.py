@@ -197,6 +197,7 @@ def _check_tracking_args(args, mission):
     """The tracking flags, checked before anything is planned (the same limits as the mission
     file's settings; :func:`groupplan.track` checks them again against the plan)."""
     from .mission import check_run_budget
+    from .tracking import dividing_period, run_steps
 
     _gains(args, mission)
     faults = _faults(args, mission.n_robots)
@@ -215,23 +216,11 @@ def _check_tracking_args(args, mission):
         if value is not None and not value > 0:
             raise InputError(f"--{name.replace('_', '-')} must be a positive number of seconds; got {value}")
     check_run_budget(T, mission.n_robots, args.control_period, args.dt, pairs=mission.constraints.separation is not None)
-    if mission.T is not None and args.dt is None and getattr(args, "replan", None) is None:
-        # the default step (a quarter of the control period; that a divisor of the knot spacing),
-        # before anything is planned: a run too long to watch is refused now, not after the plan
-        from .tracking import dividing_period
-
-        Tc = args.control_period or mission.tracking.control_period or dividing_period(mission.T / mission.solver.intervals)
-        step = (mission.tracking.dt if args.control_period is None else None) or Tc / 4
-        try:
-            check_run_budget(T, mission.n_robots, Tc, step, pairs=mission.constraints.separation is not None)
-        except InputError as exc:
-            raise InputError(f"the default integration step (a quarter of the control period): {exc}; give a "
-                             f"larger --dt or --control-period") from None
-    if args.control_period is not None and mission.T is not None and getattr(args, "replan", None) is None:
-        n = mission.T / args.control_period
-        if abs(n - round(n)) > 1e-9 * n:  # the run would end past T (track refuses it; here before planning)
-            raise InputError(f"--control-period {args.control_period:g} s must divide the horizon T = {mission.T:g} s "
-                             f"(a whole number of periods)")
+    if mission.T is not None and getattr(args, "replan", None) is None:
+        # the period and step track will use (the knots are T / intervals apart), checked before
+        # anything is planned: one that does not divide T, or a run too long to watch
+        run_steps(mission, mission.T, dividing_period(mission.T / mission.solver.intervals), args.control_period,
+                  args.dt, names={"control_period": "--control-period", "dt": "--dt"})
 
 
 def _tracking_flags(args):
@@ -368,12 +357,8 @@ def cmd_execute(args, rep, mission):
                          f"detections and re-plans)")
     _check_tracking_args(args, mission)
     detection = Detection(periods=args.detect_periods)
-    try:  # before anything is planned or printed
-        check_timing(mission, control_period=args.control_period, replan_every=args.replan, detection=detection)
-    except InputError as exc:  # the library names its argument; here it is the flag
-        if exc.key != "detection.periods":
-            raise
-        raise InputError(str(exc).replace("detection.periods", "--detect-periods", 1), key=exc.key) from None
+    check_timing(mission, control_period=args.control_period, replan_every=args.replan, detection=detection,
+                 names={"detection.periods": "--detect-periods"})  # before anything is planned or printed
     out = prepare_folder(args.out, inputs=(args.problem,))
     rep.say(f"executing {mission.name}: re-planning every {args.replan:g} s, detecting stuck and lost robots")
     gains = _gains(args, mission)

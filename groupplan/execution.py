@@ -44,7 +44,8 @@ from .mission import Mission
 from .simulate import Faults
 from .simulate.monitors import Degeneracy, diameter
 from .planner import plan as plan_mission
-from .tracking import TARGET_TOLERANCE, KeepsPromises, Promise, dividing_period, state_error, waypoint_promise
+from .tracking import (TARGET_TOLERANCE, KeepsPromises, Promise, divides, dividing_period, state_error,
+                       waypoint_promise)
 
 __all__ = ["execute", "Detection", "Estimator", "ExecutionResult"]
 
@@ -640,12 +641,13 @@ def _buffered(mission, buffer):
                          f"makes the mission invalid: {exc}", key="buffer") from None
 
 
-def check_timing(mission, *, control_period=None, replan_every=None, deadline=None, detection=None):
+def check_timing(mission, *, control_period=None, replan_every=None, deadline=None, detection=None, names=None):
     """The timing of :func:`execute` on ``mission`` (a fixed horizon), checked before anything is
     planned: the control period (dividing the knot spacing T / intervals), the knots between
     scheduled re-plans, the re-plans' deadline (s), and a detection window within the run.
     Returns ``(control period, re-plan knots, deadline)``; raises :class:`InputError` naming the
-    argument."""
+    argument (as ``names`` calls it: the command line's flags)."""
+    names = {"detection.periods": "detection.periods", **(names or {})}
     if not isinstance(mission, Mission) or mission.T is None:
         raise InputError("execute needs a groupplan.Mission with a fixed horizon T")
     knot_h = mission.T / mission.solver.intervals
@@ -653,23 +655,21 @@ def check_timing(mission, *, control_period=None, replan_every=None, deadline=No
         Tc = as_positive(control_period, "control_period")
     else:
         Tc = mission.tracking.control_period or dividing_period(knot_h)
-    per_knot = knot_h / Tc
-    if round(per_knot) < 1 or abs(per_knot - round(per_knot)) > 1e-9 * per_knot:
+    if not divides(Tc, knot_h):
         raise InputError(f"control_period = {Tc:g} s must divide the knot spacing {knot_h:g} s (re-plans start on "
                          f"knots): use {dividing_period(knot_h, min(Tc, knot_h)):g} s or another divisor",
                          key="tracking.control_period")
     replan_knots = 0
     if replan_every is not None:  # re-plans start on knots: a period that is not a whole number of them is refused
         every = as_positive(replan_every, "replan_every")
-        n = every / knot_h
-        if round(n) < 1 or abs(n - round(n)) > 1e-9 * n or every > mission.T * (1 + 1e-9):
+        if not divides(knot_h, every) or every > mission.T * (1 + 1e-9):
             raise InputError(f"replan_every must be a whole number of the plan's knot spacing {knot_h:g} s, from "
                              f"{knot_h:g} s to T = {mission.T:g} s (re-plans start on knots); got {every:g}",
                              key="replan_every")
-        replan_knots = int(round(n))
+        replan_knots = int(round(every / knot_h))
     periods = (detection or Detection()).periods
     if periods * Tc > mission.T * (1 + 1e-9):  # then no robot could ever be declared
-        raise InputError(f"detection.periods = {periods} control periods of {Tc:g} s ({periods * Tc:g} s) outlast "
+        raise InputError(f"{names['detection.periods']} = {periods} control periods of {Tc:g} s ({periods * Tc:g} s) outlast "
                          f"the run (T = {mission.T:g} s): no robot could be declared stuck; use at most "
                          f"{int(mission.T / Tc + 1e-9)}", key="detection.periods")
     if deadline is None:

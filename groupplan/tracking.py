@@ -240,38 +240,54 @@ def _check_pair(mission, plan):
 
 def _settings(mission, plan, control_period, dt, gains):
     """Control period, integration step and gains: the arguments, else the mission's, else defaults."""
+    Tc, step = run_steps(mission, plan.T, control_period_for(plan), control_period, dt)
+    if gains is None:
+        gains = Gains(mission.tracking.K_mu, mission.tracking.k_sigma, d=2, abstraction=mission.abstraction)
+    return Tc, step, gains
+
+
+def run_steps(mission, T, default_period, control_period=None, dt=None, *, names=None):
+    """Control period and integration step of a tracked run of horizon T, checked: the
+    arguments, else the mission file's, else ``default_period`` (the largest <= 0.01 s dividing
+    the knot spacing) and a quarter of the period. The period must divide T (one that did not was
+    rounded up and drove the robots past the plan), a file's dt the period it meets, and the run
+    stay within :func:`~groupplan.mission.check_run_budget`. ``names``: what to call the two
+    arguments in messages (the command line's flags). Returns ``(control period, step)``."""
+    names = {"control_period": "control_period", "dt": "dt", **(names or {})}
     cfg = mission.tracking
     if control_period is not None:
-        Tc = as_positive(control_period, "control_period")
+        Tc = as_positive(control_period, names["control_period"])
     elif cfg.control_period is not None:
         Tc = cfg.control_period
     else:
-        Tc = control_period_for(plan)
-        Tc = Tc if _divides(Tc, plan.T) else dividing_period(plan.T, Tc)  # knots off one grid
-    if not _divides(Tc, plan.T):  # the run would end past T, the robots driven beyond the plan
-        key = "control_period" if control_period is not None else "tracking.control_period"
-        raise InputError(f"{key} = {Tc:g} s must divide the plan's horizon T = {plan.T:.9g} s (the run would end at "
-                         f"{math.ceil(plan.T / Tc - 1e-9) * Tc:.9g} s): use {dividing_period(plan.T, Tc):.9g} s or "
-                         f"another divisor", key=key)
+        Tc = default_period if divides(default_period, T) else dividing_period(T, default_period)  # knots off one grid
+    if not divides(Tc, T):
+        key = names["control_period"] if control_period is not None else "tracking.control_period"
+        raise InputError(f"{key} = {Tc:g} s must divide the plan's horizon T = {T:.9g} s (the run would end at "
+                         f"{math.ceil(T / Tc - 1e-9) * Tc:.9g} s): use {dividing_period(T, Tc):.9g} s or another "
+                         f"divisor", key=key)
     if dt is not None:
-        step = as_positive(dt, "dt")
+        step = as_positive(dt, names["dt"])
     else:
         step = cfg.dt if cfg.dt is not None and control_period is None else Tc / 4
-        n = Tc / step
-        if round(n) < 1 or abs(n - round(n)) > 1e-9 * n:  # the file's dt against a period it did not set
+        if not divides(step, Tc):  # the file's dt against a period it did not set
             raise InputError(f"tracking.dt = {step:g} s must divide the control period, {Tc:.9g} s here (the largest "
                              f"<= {TrackingOptions.DEFAULT_PERIOD:g} s that divides the plan's knot spacing, as the "
                              f"file sets no tracking.control_period): give both, or a dt that divides it",
                              key="tracking.dt")
     # the arguments within the same limits as the mission file's settings
-    check_run_budget(plan.T, mission.n_robots, Tc, step, prefix="", pairs=mission.constraints.separation is not None)
-    if gains is None:
-        gains = Gains(cfg.K_mu, cfg.k_sigma, d=2, abstraction=mission.abstraction)
-    return Tc, step, gains
+    try:
+        check_run_budget(T, mission.n_robots, Tc, step, prefix="", pairs=mission.constraints.separation is not None)
+    except InputError as exc:
+        if dt is not None or step != Tc / 4:
+            raise
+        raise InputError(f"{exc} (the step is the default, a quarter of the control period: give a larger "
+                         f"{names['dt']} or {names['control_period']})", key=exc.key) from None
+    return Tc, step
 
 
-def _divides(Tc, T):
-    """Whether a whole number of control periods Tc makes up T (to rounding)."""
+def divides(Tc, T):
+    """Whether a whole number of periods Tc makes up T (to rounding)."""
     n = T / Tc
     return round(n) >= 1 and abs(n - round(n)) <= 1e-9 * n
 
@@ -336,7 +352,7 @@ def state_error(mission, state, mu, S, q):
     robot is outside the state's region. Returns the distance and a line saying what was measured
     (infinite, and said so, when there is no group state)."""
     ab = mission.abstraction
-    extent = mission_scale(mission)
+    scale = mission_scale(mission)
     if not (np.all(np.isfinite(mu)) and np.all(np.isfinite(S))):
         return math.inf, "no group state (no robots left to measure)"
     parts, detail = [0.0], []
@@ -344,12 +360,12 @@ def state_error(mission, state, mu, S, q):
         d2 = float(np.sum((mu - state.mu) ** 2))
         if state.spread is not None:
             d2 += ab.spread_distance2(S, state.spread)
-        parts.append(np.sqrt(max(d2, 0.0)) / extent)
+        parts.append(np.sqrt(max(d2, 0.0)) / scale)
         detail.append(f"mean {np.round(mu, 6).tolist()} vs {state.mu.tolist()}, W2 distance "
                       f"{np.sqrt(max(d2, 0.0)):.4g} m")
     if state.region is not None:
         clear = state.region.signed_clearance(q) - mission.robot_radius
-        parts.append(max(float(-np.min(clear)), 0.0) / extent)
+        parts.append(max(float(-np.min(clear)), 0.0) / scale)
         detail.append(f"{int(np.sum(clear < 0))} of {len(q)} robots outside {state.region.name}")
     return max(parts), "; ".join(detail)
 

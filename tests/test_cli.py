@@ -293,7 +293,7 @@ def test_options_that_do_not_apply_are_refused_not_ignored(planned, tmp_path, cl
         (("track", PAPER, "--plan", out, "--buffer", "0.03", "--out", tmp_path / "t"), "--buffer"),
         (("track", PAPER, "--plan", out, "--detect-periods", "3", "--out", tmp_path / "t"), "--detect-periods"),
         # 1.9 s periods would end the 2 s run at 3.8 s (refused before planning)
-        (("plan", PAPER, "--control-period", "1.9", "--out", tmp_path / "p"), "--control-period 1.9 s must divide"),
+        (("plan", PAPER, "--control-period", "1.9", "--out", tmp_path / "p"), "--control-period = 1.9 s must divide the plan's horizon T = 2 s"),
         # 300 periods of 0.01 s outlast the 2 s run: detection could never declare a robot
         (("track", PAPER, "--replan", "0.5", "--detect-periods", "300", "--out", tmp_path / "r"), "--detect-periods = 300"),
         (("track", PAPER, "--plan", out, "--no-predict", "--out", tmp_path / "t"), "--no-predict"),
