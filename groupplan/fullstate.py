@@ -284,6 +284,10 @@ def full_state_optimum(mission, K, *, constrained=False, warm_start=None, T=None
         new_schedule = _cell_schedule(mission, q)
         if result["success"] and np.array_equal(new_schedule, schedule) and rnd:
             break
+        if not converged and not missing:
+            # the next round would be this one again (same start, schedule and pairs), and
+            # IPOPT is deterministic: it would give the same answer
+            break
         pairs = sorted(set(pairs) | set(missing))
         knots = q if converged else knots
     best = best or result

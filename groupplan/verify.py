@@ -423,7 +423,7 @@ def _full_state_checks(mission, plan, say):
                 return f"{x['energy']:.4f}"
             short = "" if x["separation"] is None or x["separation"] >= mission.constraints.separation * (1 - 1e-6) \
                 else f", closest pair {x['separation']:.4g} < {mission.constraints.separation:g}"
-            return f"none ({x['status']}{short} after {x['rounds']} rounds, {x['solve_time']:.0f} s)"
+            return f"none ({x['status']}{short} after {x['rounds']} round{'s' * (x['rounds'] != 1)}, {x['solve_time']:.0f} s)"
 
         starts = f"full state from straight lines {said(a)}, from the group plan {said(b)}"
         extra = {"group_energy": plan.energy, "from_straight_lines": a["energy"] if a["success"] else None,

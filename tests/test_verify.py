@@ -281,3 +281,20 @@ def test_the_full_state_optimum_far_from_the_origin_is_the_one_at_the_origin():
     assert near["success"] and far["success"]
     assert far["energy"] == pytest.approx(512.0, rel=1e-9) and near["energy"] == pytest.approx(512.0, rel=1e-9)
     assert np.allclose(far["q"] - [5e5, 0.0], near["q"], atol=1e-6)
+
+
+def test_a_full_state_round_that_changes_nothing_is_not_repeated(monkeypatch):
+    """IPOPT is deterministic: a round from the same start, with the same cell schedule and the
+    same pairs, is the same program and gives the same answer. From straight lines through
+    paper_tunnel's walls IPOPT declares the first round infeasible and adds no pair; the rounds
+    used to repeat it seven more times (the same 44 iterations, 708.71, eight times: 4.6 of the
+    main job's 15 s). Now the reference stops after that round with the same verdict."""
+    from groupplan.planner import nlp
+
+    mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    solves = []
+    real = nlp.Compiled.solve
+    monkeypatch.setattr(nlp.Compiled, "solve", lambda self, *a, **kw: solves.append(1) or real(self, *a, **kw))
+    out = gp.full_state_optimum(mission, 40, constrained=True)
+    assert out["status"] == "infeasible" and not out["success"]
+    assert out["rounds"] == 1 and len(solves) == 1
