@@ -140,27 +140,45 @@ class SmoothingReport:
         return dict(self.__dict__)
 
 
+#: Robot positions a block of instants of :func:`check_smoothed` holds at once (about 16 MiB).
+CHECK_BLOCK_POSITIONS = 1 << 20
+#: Up to this many (selected robot, robot) pairs an instant, the closest pair is one array
+#: operation over a block of instants; above, a k-d tree an instant.
+CHECK_BRUTE_PAIRS = 1 << 14
+
+
 def check_smoothed(plan, mission, ids, durations, coefs, half_width, samples_per_interval=40):
     """Deviation from the plan, acceleration, free-space clearance and closest pair of smoothed
     trajectories on a dense time grid (the planner's guarantees do not cover the blends), plus
     the middle of every blend (where its acceleration peaks). The selected robots are checked
     against every robot of the mission, smoothed the same way (so exports in batches add up),
-    one instant at a time (memory O(N))."""
+    in blocks of instants of at most :data:`CHECK_BLOCK_POSITIONS` positions (memory O(N))."""
     from scipy.spatial import cKDTree
 
     mids = np.cumsum(durations)[0::2][:-1] + 0.5 * durations[1::2]
     times = np.union1d(np.linspace(0.0, plan.T, plan.K * samples_per_interval + 1), mids)
     every = ids.size == mission.n_robots
     all_coefs = coefs if every else segments(plan, mission.q0, smooth=half_width)[2]
+    n = mission.n_robots
+    # every pair of one instant at once while that is small; else a k-d tree an instant
+    brute = ids.size * n <= CHECK_BRUTE_PAIRS
+    block = max(1, CHECK_BLOCK_POSITIONS // (n * (ids.size if brute else 1)))
     dev, clearance, closest = 0.0, np.inf, np.inf
-    for t in times:
-        p_all = evaluate_segments(durations, all_coefs, [t])[0]  # (N, 2)
-        p = p_all if every else p_all[ids]
-        dev = max(dev, float(np.max(np.linalg.norm(p - plan.robot_positions([t], mission.q0)[0, ids], axis=1))))
-        clearance = min(clearance, float(mission.workspace.clearance(p, mission.robot_radius).min()))
-        if len(p_all) > 1:
-            dist = cKDTree(p_all).query(p, k=2)[0][:, 1]
+    for a in range(0, times.size, block):
+        t = times[a:a + block]
+        p_all = evaluate_segments(durations, all_coefs, t)  # (M, N, 2)
+        p = p_all if every else p_all[:, ids]
+        dev = max(dev, float(np.max(np.linalg.norm(p - plan.robot_positions(t, mission.q0)[:, ids], axis=-1))))
+        clearance = min(clearance, float(mission.workspace.clearance(p.reshape(-1, 2), mission.robot_radius).min()))
+        if n < 2:
+            continue
+        if brute:
+            dist = np.linalg.norm(p[:, :, None, :] - p_all[:, None, :, :], axis=-1)  # (M, R, N)
+            dist[:, np.arange(ids.size), ids] = np.inf  # a robot and itself
             closest = min(closest, float(dist.min()))
+        else:
+            for p_t, q_t in zip(p_all, p):
+                closest = min(closest, float(cKDTree(p_t).query(q_t, k=2)[0][:, 1].min()))
     acc = evaluate_segments(durations, coefs, mids, derivative=2)  # (B, R, 2)
     accel = float(np.max(np.linalg.norm(acc, axis=-1))) if acc.size else 0.0
     return dev, accel, clearance, closest

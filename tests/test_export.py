@@ -178,3 +178,26 @@ def test_export_altitude_and_yaw_are_checked(tmp_path):
         gp.export.crazyswarm(plan, mission, tmp_path, z=1e300)
     with pytest.raises(gp.InputError, match="yaw .* must be <= 6.28"):
         gp.export.crazyswarm(plan, mission, tmp_path, yaw=100.0)
+
+
+@pytest.mark.parametrize("brute_pairs, block", [(0, 7), (10**9, 7), (0, 10**9)])
+def test_the_dense_check_is_the_same_in_blocks_and_by_k_d_tree(tunnel, tmp_path, monkeypatch, brute_pairs, block):
+    """check_smoothed takes its instants in blocks and the closest pair by one array operation
+    (small N) or a k-d tree an instant (large N): every way gives the same figures as the
+    default, to the last bit (the same minima over the same positions). The closest pair is
+    also the brute-force minimum over every pair at every instant, computed here from the
+    written files' coefficients."""
+    mission, plan = tunnel
+    ref = gp.export.crazyswarm(plan, mission, tmp_path / "ref", smooth=0.01, robots=[2, 5])
+    monkeypatch.setattr(gp.export, "CHECK_BRUTE_PAIRS", brute_pairs)
+    monkeypatch.setattr(gp.export, "CHECK_BLOCK_POSITIONS", block)
+    got = gp.export.crazyswarm(plan, mission, tmp_path / "got", smooth=0.01, robots=[2, 5])
+    for key in ("max_deviation", "min_clearance", "closest_pair", "max_acceleration"):
+        assert got[key] == ref[key], key
+    ids, durations, coefs = gp.export.segments(plan, mission.q0, smooth=0.01)
+    mids = np.cumsum(durations)[0::2][:-1] + 0.5 * durations[1::2]
+    times = np.union1d(np.linspace(0.0, plan.T, plan.K * 40 + 1), mids)
+    p = gp.export.evaluate_segments(durations, coefs, times)  # (M, N, 2)
+    d = np.linalg.norm(p[:, [2, 5], None] - p[:, None], axis=-1)
+    d[:, 0, 2] = d[:, 1, 5] = np.inf
+    assert ref["closest_pair"] == pytest.approx(float(d.min()), rel=1e-12)
