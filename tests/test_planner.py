@@ -676,6 +676,50 @@ def test_a_re_solve_takes_its_pairs_from_the_motion_it_starts_at():
     assert again.energy == pytest.approx(gp.plan(mission.replace(robots=q)).energy, rel=1e-6)
 
 
+def _re_solves(carry):
+    """obstacle_field planned, then re-solved from two starts perturbed by ~1 % of the spread (as
+    ``groupplan bench missions`` does); with ``carry=False`` every re-solve starts from the bare
+    separation."""
+    mission = gp.missions.load("obstacle_field")
+    ocp = gp.GroupOCP(mission)
+    ocp.solve()
+    rng = np.random.default_rng(7)
+    spread = float(np.sqrt(np.trace(np.cov(mission.q0.T))))
+    out = []
+    for _ in range(2):
+        q = mission.q0 + rng.normal(scale=0.01 * spread / np.sqrt(mission.n_robots) + 1e-3, size=mission.q0.shape)
+        if not carry:
+            ocp._last_targets = None
+        out.append(ocp.solve(start=q))
+    return out
+
+
+def test_a_warm_re_solve_starts_from_the_raised_pair_targets():
+    """Where a slotted pair dips between knots, the rounds raise those knots' separation targets.
+    A re-solve from the last solution starts from them too (the dips of a nearby start are
+    nearly the same): each re-solve takes one round (22 and 21 iterations), where starting from
+    the bare separation took two (44 and 35), and its separation is certified over every
+    interval (the exact minimum, groupplan.pairs). Measured over 8 such re-solves: 253
+    iterations against 350 (K = 40), 343 against 379 (K = 20)."""
+    for again in _re_solves(carry=True):
+        assert again.info["solves"] == 1 and not again.info["rebuilt"]
+        assert again.margins["separation (every pair, every t)"]["min"] >= -1e-9
+
+
+@pytest.mark.slow  # six solves of a 40-robot mission with obstacles, two from scratch: about 7 s
+def test_carried_pair_targets_give_the_same_re_solves():
+    """The re-solves from carried targets cost what the re-solves from the bare separation cost,
+    within 2e-5 (the dip rounds' own resolution: they raise a target by 1.5 times the dip, so
+    two routes to a certified plan differ at that level; 2.4e-6 and 6.9e-6 here, at most 6.6e-5
+    over 8 re-solves at K = 20, mostly cheaper), and every one is certified."""
+    carried, bare = _re_solves(carry=True), _re_solves(carry=False)
+    for a, b in zip(carried, bare):
+        assert b.info["solves"] >= 2
+        assert a.energy == pytest.approx(b.energy, rel=2e-5)
+        assert min(a.margins["separation (every pair, every t)"]["min"],
+                   b.margins["separation (every pair, every t)"]["min"]) >= -1e-9
+
+
 @pytest.mark.slow  # three solves of a 40-robot mission with obstacles: about 3 s
 def test_a_separation_the_rounds_cannot_certify_is_no_plan(monkeypatch):
     """obstacle_field squeezes 40 robots so that more pairs bind than the first program's pair slots

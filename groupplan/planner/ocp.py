@@ -167,6 +167,7 @@ class GroupOCP:
         self._compiled = None
         self._key = None
         self._last = None
+        self._last_targets = None  # the last solve's separation targets (K,), where it raised them
         self.builds = 0
         self._check_size()
 
@@ -704,6 +705,7 @@ class GroupOCP:
             x0, lam = self._next(mission, st, cell_of, sol, mu_s, Phi_s, params, check, streaks)
         if sol.status in ("optimal", "inaccurate"):
             self._last = sol
+            self._last_targets = params["sep_k"].copy() if "sep_k" in params else None
         plan = self._plan(mission, st, sol, times, mu_s, Phi_s, solve_time, iterations, check and check.full)
         plan.info.update(solves=rounds, separation_rounds=rounds if self._lazy_pairs(mission) else 0)
         if check is not None:
@@ -734,6 +736,10 @@ class GroupOCP:
         if self._lazy_pairs(mission):
             params["pairs"] = self._slot_values(st, self._decode(mission, st, x0)[2], sep)[0]
             params["sep_k"] = np.full(self.K, sep)
+            if use_previous and self._last_targets is not None:
+                # the targets the last solve raised where its pairs dipped between knots: a
+                # start nearby dips nearly alike (a re-solve then takes one round, not two)
+                params["sep_k"] = np.maximum(params["sep_k"], self._last_targets)
         if self.enclosure.groups:
             params["hull_slots"] = self.enclosure.slot_values(self._hull_check(mission, st, x0, params), params["hull"])
         params["floor_k"] = np.full(self.K, params["floor"])
