@@ -360,7 +360,9 @@ def _robots_overlap(q, radius):
 
     dist, idx = cKDTree(q).query(q, k=2)
     i = int(np.argmin(dist[:, 1]))
-    return i, int(idx[i, 1]), float(dist[i, 1])
+    # a robot's twin at the same point may come first among its two nearest: the other is it
+    j = int(idx[i, 1]) if idx[i, 1] != i else int(idx[i, 0])
+    return i, j, float(dist[i, 1])
 
 
 class Mission(_Frozen):

@@ -40,6 +40,9 @@ MAX_FILE_BYTES = 16 * 1024 * 1024
 MAX_DEPTH = 16
 #: Largest magnitude of any number in a problem file.
 MAX_NUMBER = 1e9
+#: Largest magnitude of a whole number (a seed may exceed :data:`MAX_NUMBER`): 2^53, the last
+#: one a float holds exactly (TOML and JSON whole numbers have no size limit of their own).
+MAX_WHOLE = 2**53
 
 
 def problem_schema():
@@ -123,6 +126,10 @@ def _plain(value, path, depth=0):
         return [_plain(v, [*path, i], depth + 1) for i, v in enumerate(value)]
     if isinstance(value, complex):
         raise InputError(f"{_key(path)}: must be real; got {value!r}", key=_key(path))
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > MAX_WHOLE:
+        digits = len(str(abs(value))) if abs(value) < 10**4000 else "over 4000"
+        raise InputError(f"{_key(path)}: must have magnitude <= {MAX_NUMBER:g}; got a whole number of {digits} digits",
+                         key=_key(path))
     if isinstance(value, float):
         if not math.isfinite(value):
             raise InputError(f"{_key(path)}: must be a finite number; got {value}", key=_key(path))

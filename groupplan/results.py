@@ -110,6 +110,28 @@ def _finite(obj):
     return obj
 
 
+def _not_a_number(text):
+    raise ValueError(f"{text} is not a number")
+
+
+def _finite_float(text):
+    """A JSON number as a float: one beyond a float's range (1e999 reads as inf) is refused."""
+    value = float(text)
+    if not math.isfinite(value):
+        raise ValueError(f"{text[:40]} is beyond a float's range")
+    return value
+
+
+def _bounded_int(text):
+    """A JSON whole number, refused beyond a float's range (about 1e308: any field that is a
+    number is read as a float somewhere); a smaller one too big for its field is that field's
+    check's to refuse, by name."""
+    digits = len(text.lstrip("-"))
+    if digits > 308:
+        raise ValueError(f"the whole number {text[:20]}... ({digits} digits) is beyond a float's range")
+    return int(text)
+
+
 def read_json(path, what):
     """A JSON document from a regular file of sane size; errors name the file."""
     path = pathlib.Path(path)
@@ -123,7 +145,7 @@ def read_json(path, what):
         raise SavedResultError(f"{path}: the {what} is {info.st_size:,} bytes; at most {MAX_RESULT_BYTES:,}")
     try:
         text = path.read_bytes().decode("utf-8")
-        return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(f"{c} is not a number")))
+        return json.loads(text, parse_constant=_not_a_number, parse_float=_finite_float, parse_int=_bounded_int)
     except (UnicodeDecodeError, ValueError, RecursionError) as exc:
         raise SavedResultError(f"{path}: not a valid {what} ({type(exc).__name__}: {str(exc)[:200]})") from exc
 

@@ -255,6 +255,16 @@ for stem, path, key in MAGNITUDE:
         CORPUS.append(case(f"magnitude-{stem}-{label}", ed("covariance", (path, value)), key,
                            cli=(stem, label) in MAGNITUDE_CLI))
 
+# whole numbers of any size are valid TOML: one too big for a float (or a C long) is bad input,
+# not an internal error (OverflowError used to escape, exit 4)
+for stem, path, key in (("T", "horizon.T", "horizon.T"), ("positions", "robots.positions[1][0]", "robots.positions"),
+                        ("bounds", "workspace.bounds[0][1]", "workspace.bounds")):
+    CORPUS.append(case(f"magnitude-{stem}-int-1e400", ed("covariance", (path, 10**400)), key, cli=stem == "T"))
+CORPUS.append(case("magnitude-grid-spacing-int-1e20", ed("grid", ("robots.grid.spacing", 10**20)), "robots.grid.spacing",
+                   cli=True))
+CORPUS.append(case("magnitude-grid-origin-int-1e400", ed("grid", ("robots.grid.origin", [10**400, 0])),
+                   "robots.grid.origin"))
+
 
 # ---- 3. sizes beyond the documented limits
 def _many_discs(n):

@@ -3,6 +3,7 @@ plan (each is broken here by tampering a plan and kept self-consistent otherwise
 full-state reference is at least as strong as the group plan's own constraints."""
 
 import copy
+import json
 import pathlib
 
 import numpy as np
@@ -298,3 +299,54 @@ def test_a_full_state_round_that_changes_nothing_is_not_repeated(monkeypatch):
     out = gp.full_state_optimum(mission, 40, constrained=True)
     assert out["status"] == "infeasible" and not out["success"]
     assert out["rounds"] == 1 and len(solves) == 1
+
+
+@pytest.fixture(scope="module")
+def tunnel():
+    mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
+    return mission, gp.plan(mission)
+
+
+@pytest.mark.parametrize("offset, moved", [(0.0, 4e-5), (1e6, 0.3), (1e6, 3e-3)])
+def test_a_plan_for_a_start_moved_by_more_than_1e_9_of_its_scale_is_refused(tunnel, offset, moved):
+    """The start check is 1e-9 of max(1, |mu0|, trace Sigma0), absolute: numpy's default relative
+    1e-5 used to dominate it, so a plan for robots 4e-5 m away (metres), or 0.3 m away at
+    UTM-sized coordinates (1e6), passed as a plan of the mission. The same plan and mission moved
+    together stay one plan."""
+    mission, plan = tunnel
+    shifted = copy.copy(plan)
+    shifted.mu = plan.mu + offset
+    from groupplan.fullstate import _shifted
+
+    here = _shifted(mission, [offset, offset]) if offset else mission
+    assert shifted.mismatch(here) is None
+    away = here.replace(robots=here.q0 + moved)
+    assert "plan starts at mu" in shifted.mismatch(away)
+    with pytest.raises(gp.InputError, match="plan's start"):
+        shifted.robot_positions([0.0], away.q0)
+
+
+@pytest.mark.parametrize("number", ["1e999", "-1e999", "1" + "0" * 400])
+def test_plan_files_with_numbers_beyond_a_float_are_refused(tunnel, tmp_path, number):
+    """JSON has no limit on a number's size: 1e999 used to read as infinity (a plan of energy
+    inf, then a NaN behaviour, exit 1 instead of 2), a 400-digit whole number as an int that
+    overflows later. Both are refused when the file is read, naming the number."""
+    from groupplan import results
+
+    mission, plan = tunnel
+    results.write_plan(plan, mission, tmp_path)
+    text = (tmp_path / "plan.json").read_text()
+    energy = json.dumps(json.loads(text)["energy"])
+    assert f'"energy": {energy}' in text
+    (tmp_path / "plan.json").write_text(text.replace(f'"energy": {energy}', f'"energy": {number}'))
+    with pytest.raises(gp.SavedResultError, match="beyond"):
+        results.read_plan(tmp_path / "plan.json")
+
+
+def test_a_duplicate_robot_is_named_with_its_twin():
+    """Two robots at one point: the message names both (robots 4 and 7), not a robot and itself
+    (the k-d tree's nearest neighbour of a duplicate used to be the point itself)."""
+    q = np.array([[0, 0], [1, 0], [0, 1], [1, 1], [2, 2], [3, 0], [3, 3], [2, 2]], float)
+    with pytest.raises(gp.InputError, match=r"robots 4 and 7 overlap: 0 apart"):
+        gp.Mission(q, gp.Target(mu=[5, 5], sigma=0.5), 2.0, gp.Workspace(bounds=[[-2, 14], [-2, 14]]),
+                   abstraction="variance", robot_radius=0.1)

@@ -131,7 +131,7 @@ class Plan:
                     f"{mission.n_robots}, {ab.name!r}")
         mu0, Sigma0, _ = ab.moments(mission.q0)
         scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
-        if not (np.allclose(self.mu[0], mu0, atol=1e-9 * scale) and np.allclose(self.Sigma0, Sigma0, atol=1e-9 * scale)):
+        if not (np.allclose(self.mu[0], mu0, rtol=0, atol=1e-9 * scale) and np.allclose(self.Sigma0, Sigma0, rtol=0, atol=1e-9 * scale)):
             return (f"plan starts at mu = {np.round(self.mu[0], 6).tolist()}, but the mission's robots are at "
                     f"mu = {np.round(mu0, 6).tolist()} (or their covariance differs): the plan was made for another "
                     f"configuration")
@@ -244,7 +244,7 @@ class Plan:
         q0 = as_positions(q0, "q0", dims=(self.dim,))
         mu0, Sigma0, dev = self.abstraction.moments(q0)
         scale = max(1.0, float(np.abs(mu0).max()), float(np.trace(Sigma0)))
-        if not (np.allclose(mu0, self.mu[0], atol=1e-9 * scale) and np.allclose(Sigma0, self.Sigma0, atol=1e-9 * scale)):
+        if not (np.allclose(mu0, self.mu[0], rtol=0, atol=1e-9 * scale) and np.allclose(Sigma0, self.Sigma0, rtol=0, atol=1e-9 * scale)):
             raise InputError(f"q0 has mean {np.round(mu0, 6).tolist()} and another covariance than the plan's start "
                              f"(mean {np.round(self.mu[0], 6).tolist()}): give start positions with the plan's moments")
         return dev
@@ -357,7 +357,7 @@ class Plan:
             bad("mu", f"must have shape ({K + 1}, 2) to match times; got {mu.shape}")
         if Phi.shape != (K + 1, 2, 2):
             bad("Phi", f"must have shape ({K + 1}, 2, 2) to match times; got {Phi.shape}")
-        if not np.allclose(Phi[0], np.eye(2), atol=1e-12):
+        if not np.allclose(Phi[0], np.eye(2), rtol=0, atol=1e-12):
             bad("Phi", "the first map must be the identity (the plan starts at the robots' own configuration)")
         if np.any(np.linalg.det(Phi) <= 0):
             bad("Phi", f"every map must have a positive determinant; knot {int(np.argmin(np.linalg.det(Phi)))} "
