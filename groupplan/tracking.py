@@ -27,8 +27,11 @@ from .simulate import Clearance, Degeneracy, Faults, Grouping, Separation, simul
 __all__ = ["TrackResult", "Promise", "track", "control_period_for", "TARGET_TOLERANCE"]
 
 #: A run reaches its target when the 2-Wasserstein distance between its final group state and the
-#: target (mean and spread together, a length) is within this fraction of the workspace's size.
-TARGET_TOLERANCE = 1e-3
+#: target (mean and spread together, a length) is within this fraction of the group's own size
+#: (:func:`mission_scale`): 1 %, a noise-free run ends within 1e-14 of it and one with the
+#: campaign's 2 cm broadcast noise within 0.3 % (obstacle_field, seed 0), while a run 17 m off
+#: the target of a 3.5 m group is 490 % off.
+TARGET_TOLERANCE = 1e-2
 #: Without a separation constraint the closest pair is still measured at every step up to this N
 #: (a k-d tree per step); above, at the snapshot instants.
 CLOSEST_PAIR_EVERY_STEP = 20_000
@@ -328,20 +331,18 @@ def _target_error(mission, run):
 def mission_scale(mission):
     """The length a run's distances from its target and waypoints are relative to: the largest
     of the group's size (its start's and its target's spread, as 2-Wasserstein distances from a
-    point), how far it travels (from its start mean to the target's mean or the centre of the
-    target region) and the robot radius. (The workspace's size was used: a mission in a 200 km
-    box then met its target within 200 m.)"""
+    point; a target region's inscribed radius) and the robot radius. Not the workspace's size (a
+    mission in a 200 km box then met its target within 200 m) nor how far the group travels (a
+    30 km mission then met its target 17 m away, seven group widths off)."""
     ab = mission.abstraction
     mu0, S0, _ = ab.moments(mission.q0)
     spread0 = ab.spread_of(np.asarray(S0, float)[:2, :2])
     parts = [float(np.sqrt(max(ab.spread_distance2(spread0, 0 * spread0), 0.0))), mission.robot_radius]
     tgt = mission.target
-    if tgt.mu is not None:
-        parts.append(float(np.linalg.norm(tgt.mu - mu0)))
     if tgt.spread is not None:
         parts.append(float(np.sqrt(max(ab.spread_distance2(tgt.spread, 0 * tgt.spread), 0.0))))
     if tgt.region is not None:
-        parts.append(float(np.linalg.norm(tgt.region.chebyshev()[0] - mu0)))
+        parts.append(float(tgt.region.chebyshev()[1]))
     return max(parts)
 
 

@@ -320,13 +320,13 @@ def test_replan_json_is_json_and_plan_without_tracking_promises_nothing(tmp_path
 @pytest.mark.slow  # executes or tracks whole runs: over a second
 @pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_no_predict_applies_a_delayed_command_as_received(planned, tmp_path, cli):
-    """--no-predict reaches the run: with a 3-period delay the paper tunnel's robots, applying the
+    """--no-predict reaches the run: with a 5-period delay the paper tunnel's robots, applying the
     late command as received, miss the target (exit 1, named); predicted (the default) they reach it
     (the promises that still break, the separation without a buffer, are the same in both)."""
     out, _ = planned
-    code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "3", "--no-predict", "--out", tmp_path / "late")
+    code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "5", "--no-predict", "--out", tmp_path / "late")
     assert code == 1 and "target broken" in stdout + stderr
-    code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "3", "--out", tmp_path / "predicted")
+    code, stdout, stderr = cli("track", PAPER, "--plan", out, "--delay", "5", "--out", tmp_path / "predicted")
     assert code == 1 and "target broken" not in stdout + stderr and "separation broken" in stdout + stderr
 
 

@@ -78,18 +78,25 @@ def test_a_control_period_that_does_not_divide_the_horizon_is_refused(squeeze):
     assert gp.track(mission, plan, control_period=5.0 / 3).simulation.control_period == pytest.approx(5.0 / 3)
 
 
-def test_the_target_tolerance_is_relative_to_the_mission_not_to_the_workspace():
+def test_the_target_tolerance_is_relative_to_the_group_not_to_the_workspace_or_the_travel():
     """The target tolerance (1e-3) was relative to the workspace's size: in a 200 km box a group
-    that travels 8 m met its target 200 m away. It is relative to the mission's own scale now
-    (its spread, its travel, the robot radius): a final mean 1 m off the target is 1 / 8 of it."""
+    that travels 8 m met its target 200 m away; then to the mission's scale with its travel in
+    it: a 30 km mission (3 x 3 grid, spacing 3 m) met its target 17 m away, seven group widths
+    off. It is relative to the group's own size now (its start's and target's spread, as W2
+    distances from a point, and the robot radius)."""
     q = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.4]])
     mission = gp.Mission(q, gp.Target(mu=[8.0, 0.5], Sigma=[[0.2, 0.0], [0.0, 0.2]]), 2.0,
                          gp.Workspace(bounds=[[-1e5, 1e5], [-1e5, 1e5]]))
-    scale = np.linalg.norm(np.array([8.0, 0.5]) - q.mean(axis=0))  # the travel: larger than the spreads
-    assert gp.tracking.mission_scale(mission) == pytest.approx(scale, rel=1e-12)
+    spread0 = np.sqrt(np.trace(np.cov(q.T, bias=True)))  # W2 distance of the start's spread from a point
+    assert spread0 > np.sqrt(0.4) and gp.tracking.mission_scale(mission) == pytest.approx(spread0, rel=1e-12)
     error, detail = gp.tracking.state_error(mission, mission.target, np.array([9.0, 0.5]), 0.2 * np.eye(2), q)
-    assert error == pytest.approx(1.0 / scale, rel=1e-9) and error > gp.tracking.TARGET_TOLERANCE
+    assert error == pytest.approx(1.0 / spread0, rel=1e-9) and error > gp.tracking.TARGET_TOLERANCE
     assert "W2 distance 1 m" in detail
+    grid = np.array([[3.0 * i, 3.0 * j] for i in range(3) for j in range(3)])
+    far = gp.Mission(grid, gp.Target(mu=[30020.0, 3.0], Sigma=6.0 * np.eye(2)), 2000.0,
+                     gp.Workspace(bounds=[[-10.0, 30040.0], [-200.0, 200.0]]), robot_radius=0.05)
+    error, _ = gp.tracking.state_error(far, far.target, np.array([30003.0, 3.0]), 6.0 * np.eye(2), grid)
+    assert error == pytest.approx(17.0 / np.sqrt(12.0), rel=1e-9)  # the target's spread sqrt(tr 6 I) is the scale
 
 
 @pytest.fixture(scope="module")
@@ -171,15 +178,15 @@ def test_track_refuses_what_it_cannot_track(tunnel):
 
 
 def test_a_delayed_broadcast_is_predicted_to_the_robots_time(tunnel):
-    """Robots that hold the plan and a clock predict a 3-period-old g to their own time and
+    """Robots that hold the plan and a clock predict a 5-period-old g to their own time and
     evaluate the plan's command there: the feed-forward is current and only the measurement is
-    late. Applied as received instead, the command keeps the old velocity for 3 periods after
+    late. Applied as received instead, the command keeps the old velocity for 5 periods after
     each change of the plan's (piecewise-constant) velocity: the paper tunnel then misses its
-    target (1.0e-3 of the workspace's size against a tolerance of 1e-3); predicted, it lands 80x
-    closer. Both runs are the same except for Faults.predict."""
+    target (1.48 % of the group's size against a tolerance of 1 %; 0.89 % with 3 periods);
+    predicted, it lands 30x closer. Both runs are the same except for Faults.predict."""
     mission, plan = tunnel
-    late = gp.track(mission, plan, faults=gp.Faults(delay=3, predict=False), snapshots=0)
-    predicted = gp.track(mission, plan, faults=gp.Faults(delay=3), snapshots=0)
+    late = gp.track(mission, plan, faults=gp.Faults(delay=5, predict=False), snapshots=0)
+    predicted = gp.track(mission, plan, faults=gp.Faults(delay=5), snapshots=0)
     assert "target" in [p.name for p in late.broken]
     assert "target" not in [p.name for p in predicted.broken]
     assert predicted.target_error < 0.05 * late.target_error
