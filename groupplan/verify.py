@@ -42,7 +42,7 @@ import numpy as np
 
 from ._validate import as_real, as_whole
 from .control import decoupled_velocity, qp_velocity, robot_energy
-from .errors import InputError, SolverError
+from .errors import GroupPlanError, InputError, SolverError
 from .fullstate import FULL_STATE_MAX_ROBOTS, full_state_optimum
 from .mission import Mission
 from .pairs import BRUTE_FORCE_ROBOTS, all_pairs_minimum, closest_pairs
@@ -292,6 +292,41 @@ def check_energy(mission, plan):
                  f"robots' own energy {robots:.9g} vs the plan's {plan.energy:.9g}")
 
 
+#: How much cheaper than the plan a re-solve from the plan itself may come before the plan is
+#: called no local optimum: the separation rounds' own resolution (they raise a knot's target
+#: by 1.5 times a dip, so two routes to a certified plan differ by up to ~7e-5 relative).
+LOCAL_OPTIMUM_TOLERANCE = 1e-4
+
+
+def check_local_optimum(mission, plan):
+    """IPOPT re-solves the mission from the plan itself (same K and cells): a local optimum
+    stays where it is, so a re-solve that lowers the cost (energy, or T for a minimum-time
+    mission) by more than :data:`LOCAL_OPTIMUM_TOLERANCE` shows the plan is none. (Every other
+    check bounds the plan from one side only: feasible, consistent, not under the full-state
+    optimum; a detour of any size passed them.) No re-solve to compare with is not a verdict."""
+    from .planner import GroupOCP
+
+    time_cost = mission.cost == "time"
+    what = "T" if time_cost else "energy"
+    ours = plan.T if time_cost else plan.energy
+    try:
+        again = GroupOCP(mission, intervals=plan.K).solve(warm_start=plan, schedule=list(plan.cells),
+                                                          raise_on_failure=False)
+    except GroupPlanError as exc:
+        return Check("plan_local_optimum", np.nan, LOCAL_OPTIMUM_TOLERANCE, None,
+                     f"no re-solve from the plan to compare with ({str(exc)[:200]})")
+    if not again.success:
+        return Check("plan_local_optimum", np.nan, LOCAL_OPTIMUM_TOLERANCE, None,
+                     f"no re-solve from the plan to compare with (IPOPT: {again.ipopt_status})")
+    theirs = again.T if time_cost else again.energy
+    drop = (ours - theirs) / max(abs(ours), 1e-300)
+    verdict = "" if drop <= LOCAL_OPTIMUM_TOLERANCE else ": the plan is not a local optimum"
+    return Check("plan_local_optimum", drop, LOCAL_OPTIMUM_TOLERANCE, drop <= LOCAL_OPTIMUM_TOLERANCE,
+                 f"IPOPT re-solving the mission from the plan (K = {plan.K}, its cells): {what} {theirs:.9g} vs the "
+                 f"plan's {ours:.9g}, {abs(drop):.2e} {'lower' if drop >= 0 else 'higher'}{verdict}",
+                 {"re_solved": theirs})
+
+
 # ----------------------------------------------------------------------------- the law
 def _qp_check(mission, configs, qp_tolerance, say):
     ab = mission.abstraction
@@ -501,6 +536,8 @@ def verify(mission: Mission, plan: Plan, run=None, *, samples: int = 8, full_sta
         checks.append(check_speed(mission, plan))
     if c.grouping is not None:
         checks.append(check_grouping(mission, plan))
+    say("a re-solve from the plan")
+    checks.append(check_local_optimum(mission, plan))
     configs = _configurations(mission, plan, run, samples)
     rng = np.random.default_rng(1)
     checks += [_qp_check(mission, configs, qp_tolerance, say), _null_space_check(mission, configs, rng, say),

@@ -350,3 +350,25 @@ def test_a_duplicate_robot_is_named_with_its_twin():
     with pytest.raises(gp.InputError, match=r"robots 4 and 7 overlap: 0 apart"):
         gp.Mission(q, gp.Target(mu=[5, 5], sigma=0.5), 2.0, gp.Workspace(bounds=[[-2, 14], [-2, 14]]),
                    abstraction="variance", robot_radius=0.1)
+
+
+def test_a_plan_far_from_a_local_optimum_fails_plan_local_optimum(tunnel):
+    """Nothing bounded a saved plan's energy from above: paper_tunnel's mean path bent by up to
+    2 m over knots 1-14 in the open area (energy 713 -> about 975, every robot still in the free
+    space, the energy self-consistent) passed every check. IPOPT re-solving the mission from the
+    plan itself (same K and cells) now lowers its energy by about a quarter, and the check fails;
+    from the true plan the re-solve stays within 1e-4 (it gives the same plan to ~1e-9 here)."""
+    mission, plan = tunnel
+    ok = gp.verify(mission, plan, full_state=False)
+    row = ok.checks[[c.name for c in ok.checks].index("plan_local_optimum")]
+    assert row.passed and row.value <= 1e-6
+    mu = plan.mu.copy()
+    k = np.arange(1, 15)
+    mu[k, 1] += 2.0 * np.sin(np.pi * k / 15)
+    bent = tampered(plan, mu=mu)
+    assert bent.energy > 1.3 * plan.energy
+    report = gp.verify(mission, bent, full_state=False)
+    by_name = {c.name: c for c in report.checks}
+    assert by_name["plan_free_space"].passed and by_name["plan_energy"].passed
+    assert by_name["plan_local_optimum"].passed is False and by_name["plan_local_optimum"].value > 0.2
+    assert "not a local optimum" in by_name["plan_local_optimum"].detail
