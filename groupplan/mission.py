@@ -195,8 +195,9 @@ class Constraints(_Frozen):
     max_speed : float, optional
         Every robot's speed at most this.
     min_eigenvalue : float, optional
-        ``lambda_min(Sigma) >= min_eigenvalue`` at the knots (default: 1e-2 lambda_min(Sigma0) for
-        the covariance abstraction; sigma >= 1e-4 sigma0, a scale phi >= 1e-2, for the variance one).
+        ``lambda_min(Sigma) >= min_eigenvalue`` at the knots (default: 1e-2 of the smallest
+        lambda_min(Sigma) of the start, the target and the waypoints for the covariance
+        abstraction; sigma >= 1e-4 sigma0, a scale phi >= 1e-2, for the variance one).
     bound : {"hull", "invariant", "worst_case", "paper"}
         The set that must stay in the free space: the robots' convex hull (exact; default), or
         the ellipse (circle) of scale rho* / N - 1 / N.

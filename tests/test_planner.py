@@ -1186,3 +1186,20 @@ def test_solve_arguments_are_checked():
         with pytest.raises(gp.InputError, match=named):
             ocp.solve(**kwargs)
     assert ocp.solve().success and ocp.solve(warm_start="previous").success
+
+
+def test_the_default_floor_does_not_refuse_a_group_asked_to_shrink_tenfold():
+    """Nine robots on a 10 m grid gather to a 0.8 m one in open space: the target's lambda_min
+    0.1067 was under the default floor, 1e-2 of the start's (16.67), so a clearly feasible mission
+    was refused ('no plan can end there'). The default is 1e-2 of the smallest lambda_min of the
+    start and the states asked for now; the plan ends on the target and stays above the floor."""
+    q = np.array([[5.0 * i, 5.0 * j] for i in range(3) for j in range(3)])
+    mission = gp.Mission(q, gp.Target(mu=[5.0, 5.0], Sigma=0.1067 * np.eye(2)), 10.0,
+                         gp.Workspace(bounds=[[-2.0, 12.0], [-2.0, 12.0]]), robot_radius=0.1)
+    from groupplan.planner.precheck import mission_floor
+
+    assert mission_floor(mission, np.cov(q.T, bias=True)) == pytest.approx(1e-2 * 0.1067, rel=1e-12)
+    plan = gp.plan(mission)
+    assert plan.success and plan.margins["degeneracy"]["min"] >= 0
+    end = plan.Phi[-1] @ plan.Sigma0 @ plan.Phi[-1].T
+    assert np.allclose(end, 0.1067 * np.eye(2), atol=1e-9) and np.allclose(plan.mu[-1], [5.0, 5.0], atol=1e-9)

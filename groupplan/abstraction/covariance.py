@@ -338,9 +338,16 @@ class Covariance(Abstraction):
         S_target = np.asarray(S_target, dtype=float)
         return ca.vertcat(Sk[0, 0], Sk[0, 1], Sk[1, 1]), np.array([S_target[0, 0], S_target[0, 1], S_target[1, 1]])
 
-    def floor_value(self, Sigma0, min_eigenvalue):
-        lam0 = float(np.linalg.eigvalsh(Sigma0)[0])
-        return float(min_eigenvalue) if min_eigenvalue is not None else DEFAULT_FLOOR * lam0
+    def floor_value(self, Sigma0, min_eigenvalue, spreads=()):
+        """The floor on lambda_min(Sigma): ``min_eigenvalue``, or by default :data:`DEFAULT_FLOOR`
+        of the smallest lambda_min among the start's Sigma0 and the mission's ``spreads`` (its
+        target's and waypoints' Sigma): a group asked to shrink 10x is not refused by a floor
+        set from its start alone."""
+        if min_eigenvalue is not None:
+            return float(min_eigenvalue)
+        lam = min([float(np.linalg.eigvalsh(Sigma0)[0])] + [float(np.linalg.eigvalsh(np.asarray(S, float))[0])
+                                                            for S in spreads])
+        return DEFAULT_FLOOR * lam
 
     def floor_rows(self, P, F0, floor):
         """``Sigma_k - floor I`` positive semidefinite: every principal minor >= 0, both diagonal

@@ -144,9 +144,10 @@ class Variance(Abstraction):
 
         return ca.sumsqr(P @ F0), np.array([float(S_target)])
 
-    def floor_value(self, Sigma0, min_eigenvalue):
+    def floor_value(self, Sigma0, min_eigenvalue, spreads=()):
         """The floor on the scale phi: sigma >= 1e-4 sigma0 by default (phi >= 1e-2), or
-        ``lambda_min(phi^2 Sigma0) >= min_eigenvalue``."""
+        ``lambda_min(phi^2 Sigma0) >= min_eigenvalue``. (``spreads``, the mission's states'
+        sigma, do not move the default: eq. 34 only scales the start.)"""
         if min_eigenvalue is None:
             return 1e-2
         lam0 = float(np.linalg.eigvalsh(Sigma0)[0])

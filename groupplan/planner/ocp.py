@@ -601,7 +601,7 @@ class GroupOCP:
         return self._compiled.pack_params(params)
 
     def _params(self, mission, st):
-        floor = mission.abstraction.floor_value(st.Sigma0, mission.constraints.min_eigenvalue)
+        floor = precheck.mission_floor(mission, st.Sigma0)
         values = {"mu0": st.mu0, "F0": st.F0, "floor": floor + self._floor_margin}
         values.update(self.enclosure.values(st))
         if mission.T is not None:
@@ -761,7 +761,7 @@ class GroupOCP:
             c.sep_ok = c.certified >= sep * (1 - 1e-9)
         ab = mission.abstraction
         if ab.floor_inexact:  # lambda_min itself
-            c.floor = ab.floor_margins(Phi_s, st.Sigma0, ab.floor_value(st.Sigma0, mission.constraints.min_eigenvalue))[1:]
+            c.floor = ab.floor_margins(Phi_s, st.Sigma0, precheck.mission_floor(mission, st.Sigma0))[1:]
             c.floor_ok = bool(c.floor.min() >= 0.0)
         c.ok = c.hull_ok and c.sep_ok and c.lines_ok and c.floor_ok
         return c
@@ -903,7 +903,7 @@ class GroupOCP:
             margins[family] = {"min": float(vals[i]), "where": f"{label} at t = {times[min(k, self.K)]:.4g}"}
         if "degeneracy" in margins:  # the exact lambda_min (or scale) over the floor, not its rows' minimum
             ab = mission.abstraction
-            floor = ab.floor_value(st.Sigma0, mission.constraints.min_eigenvalue)
+            floor = precheck.mission_floor(mission, st.Sigma0)
             slack = ab.floor_margins(Phi, st.Sigma0, floor)[1:]
             k = int(np.argmin(slack))
             margins["degeneracy"] = {"min": float(slack[k]), "where": f"{ab.floor_label} >= {floor:.4g} at t = "
@@ -944,8 +944,8 @@ class GroupOCP:
                 given = self.mission.constraints.min_eigenvalue
                 floor = (f"; the group cannot keep {self.mission.abstraction.floor_label} above its floor there "
                          + ("(constraints.min_eigenvalue)" if given is not None else
-                            "(by default 1e-2 of the start's; set constraints.min_eigenvalue lower to allow a "
-                            "flatter group)"))
+                            "(by default 1e-2 of the smallest of the start's and the states'; set "
+                            "constraints.min_eigenvalue lower to allow a flatter group)"))
             return InfeasibleProblemError(
                 f"planning failed ({plan.ipopt_status}): violated at IPOPT's last iterate{tried}: {what}; the mission "
                 f"is probably infeasible there (a narrower cell than the group can pass, an obstacle in the way, a "

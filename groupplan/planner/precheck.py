@@ -311,11 +311,19 @@ def _check_state_pairs(mission, start, state):
         f"{best:.4g} apart, and the turn between orientations is bounded): no plan can end there")
 
 
+def mission_floor(mission, Sigma0):
+    """The mission's non-degeneracy floor (``abstraction.floor_value``) for a start of spread
+    Sigma0: ``constraints.min_eigenvalue``, or the default relative to the start and to the
+    spreads the mission asks for (target and waypoints)."""
+    spreads = [s.spread for s in (mission.target, *mission.waypoints) if s.spread is not None]
+    return mission.abstraction.floor_value(Sigma0, mission.constraints.min_eigenvalue, spreads)
+
+
 def _check_floor(mission, start, state):
     """A state's spread under the non-degeneracy floor: no plan can reach it."""
     ab = mission.abstraction
     given = mission.constraints.min_eigenvalue
-    floor = ab.floor_value(start.Sigma0, given)
+    floor = mission_floor(mission, start.Sigma0)
     Phi = ab.transport_map(ab.spread_of(start.Sigma0), state.spread)
     if ab.floor_margins(Phi[None], start.Sigma0, floor)[0] < 0:
         lam = ab.lambda_min(Phi @ start.Sigma0 @ Phi.T)
@@ -324,6 +332,6 @@ def _check_floor(mission, start, state):
         elif ab.preserves_shape:  # the floor is on the scale phi: sigma >= floor^2 sigma0
             what, limit = "the default floor, 1e-4 of the start's variance", floor**2 * ab.lambda_min(start.Sigma0)
         else:
-            what, limit = "the default floor, 1e-2 of the start's lambda_min(Sigma)", floor
+            what, limit = "the default floor, 1e-2 of the smallest lambda_min(Sigma) of the start and the states", floor
         raise InfeasibleProblemError(f"{state.name}: its lambda_min(Sigma) {lam:.4g} is under the floor {limit:g} "
                                      f"({what}): no plan can end there; lower the floor or widen the state")
