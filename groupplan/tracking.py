@@ -244,6 +244,12 @@ def _check_pair(mission, plan):
 def _settings(mission, plan, control_period, dt, gains):
     """Control period, integration step and gains: the arguments, else the mission's, else defaults."""
     Tc, step = run_steps(mission, plan.T, control_period_for(plan), control_period, dt)
+    if control_period is None and mission.tracking.control_period is None and not _knots_on_instants(plan, Tc):
+        h = np.diff(plan.times)
+        raise InputError(f"the plan's knots are not on one grid (spacings {h.min():.6g} to {h.max():.6g} s): no "
+                         f"default control period puts every knot on a control instant, and a run could not follow "
+                         f"the plan exactly (one broke its separation); give control_period (the run is then "
+                         f"inexact, exact=False) or track a plan with uniform knots", key="control_period")
     if gains is None:
         gains = Gains(mission.tracking.K_mu, mission.tracking.k_sigma, d=2, abstraction=mission.abstraction)
     return Tc, step, gains

@@ -4,6 +4,7 @@ Each broken promise must be reported with what broke, for how many robots, the w
 when; the monitors' figures are checked against an independent recomputation from the recorded
 robot positions."""
 
+import copy
 import pathlib
 
 import numpy as np
@@ -247,3 +248,19 @@ def test_a_file_step_that_does_not_divide_the_default_period_names_the_key(tunne
     with pytest.raises(gp.InputError, match=r"tracking\.dt = 0\.03 s must divide the control period, 0\.01 s here") as err:
         gp.track(odd, plan)
     assert err.value.key == "tracking.dt"
+
+
+def test_a_plan_with_knots_off_one_grid_is_refused_at_the_default_period(tunnel):
+    """The planner's knots are uniform; a plan whose interior knots are moved by +-0.013 s (the
+    same path, every plan check passes) has no period <= 0.01 s that puts every knot on a control
+    instant: at the default period its run was silently inexact (no energy promise, and the
+    velocity held across a knot). It is refused now, naming the knots; a control period given
+    explicitly still tracks it (inexactly, and said so: exact=False)."""
+    mission, plan = tunnel
+    moved = copy.copy(plan)
+    moved.times = plan.times.copy()
+    moved.times[1:-1] += 0.013 * np.where(np.arange(1, plan.K) % 2, 1.0, -1.0)
+    with pytest.raises(gp.InputError, match=r"knots are not on one grid .* give control_period"):
+        gp.track(mission, moved)
+    run = gp.track(mission, moved, control_period=0.01, snapshots=0)
+    assert not run.exact and "energy" not in [p.name for p in run.promises]
