@@ -1203,3 +1203,30 @@ def test_the_default_floor_does_not_refuse_a_group_asked_to_shrink_tenfold():
     assert plan.success and plan.margins["degeneracy"]["min"] >= 0
     end = plan.Phi[-1] @ plan.Sigma0 @ plan.Phi[-1].T
     assert np.allclose(end, 0.1067 * np.eye(2), atol=1e-9) and np.allclose(plan.mu[-1], [5.0, 5.0], atol=1e-9)
+
+
+def test_a_target_wider_than_the_grouping_bound_is_refused_before_solving():
+    """Under an ellipse bound the planner holds the ellipse's diameter 2 sqrt(rho lambda_max) under
+    the grouping bound at every knot, and the target's spread fixes it at the end: a 3 x 3 grid
+    (0.6 m) to Sigma = 0.24 I with grouping 2 m under 'worst_case' (rho = N - 1 = 8: width 2.77)
+    ground through 3000 IPOPT iterations (34 s) and advised raising solver.max_iter. It is refused
+    before IPOPT runs, naming the grouping and the width; a bound over the width passes the check."""
+    import time
+
+    from groupplan.planner import precheck
+    from groupplan.planner.ocp import Start
+
+    q = np.array([[0.6 * i, 0.6 * j] for i in range(3) for j in range(3)])
+    ws = gp.Workspace(bounds=[[-3.0, 14.0], [-3.0, 14.0]])
+    tgt = gp.Target(mu=[10.0, 10.0], Sigma=0.24 * np.eye(2))
+    width = 2 * np.sqrt(gp.containment_rho(q, "covariance", "worst_case") * 0.24)
+    assert width == pytest.approx(2 * np.sqrt(8 * 0.24), rel=1e-12)
+    mission = gp.Mission(q, tgt, 10.0, ws, robot_radius=0.1, constraints=gp.Constraints(grouping=2.0, bound="worst_case"))
+    t0 = time.perf_counter()
+    with pytest.raises(gp.InfeasibleProblemError, match=rf"target: constraints.grouping = 2 is less than the width of "
+                                                        rf"the group's 'worst_case' ellipse there, .* = {width:.4g}"):
+        gp.plan(mission)
+    assert time.perf_counter() - t0 < 5.0  # refused before the solve (the solve took 34 s)
+    ok = mission.replace(constraints=gp.Constraints(grouping=1.1 * width, bound="worst_case"))
+    st = Start.of(ok, ok.q0)
+    precheck.check_states(ok, st, gp.GroupOCP(ok)._enclosure(ok, st))  # no refusal

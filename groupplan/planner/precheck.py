@@ -14,6 +14,8 @@ planner's form must meet (docs/design.md sec. 6):
   spacing could hide (the vertices move at most L * spacing / 2 between grid points).
 """
 
+import math
+
 import numpy as np
 
 from ..errors import InfeasibleProblemError
@@ -260,9 +262,29 @@ def check_states(mission, start, enclosure):
         if state.spread is not None:
             _check_floor(mission, start, state)
             _check_state_pairs(mission, start, state)
+            _check_state_grouping(mission, start, enclosure, state)
         if state.has_state:
             out[state.name] = fitting_cells(mission, start, enclosure, state, state.name)
     return out
+
+
+def _check_state_grouping(mission, start, enclosure, state):
+    """A state whose enclosing ellipse is wider than the grouping bound: the planner holds its
+    diameter, ``2 sqrt(rho lambda_max(Sigma))``, under the bound at every knot, and the state's
+    spread fixes it there (a rotation does not change it), so no plan can end there. (With the
+    exact hull the widest pair depends on the formation's turn: left to the solve.)"""
+    D = mission.constraints.grouping
+    if D is None or enclosure.name == "hull":
+        return
+    ab = mission.abstraction
+    Phi = ab.transport_map(ab.spread_of(start.Sigma0), state.spread)
+    S = Phi @ np.asarray(start.Sigma0, float)[:2, :2] @ Phi.T
+    width = 2.0 * math.sqrt(start.rho * float(np.linalg.eigvalsh(S)[-1]))
+    if width > D * (1 - 1e-6):
+        raise InfeasibleProblemError(
+            f"{state.name}: constraints.grouping = {D:g} is less than the width of the group's "
+            f"{enclosure.name!r} ellipse there, 2 sqrt(rho lambda_max(Sigma)) = {width:.4g} (rho = {start.rho:.4g}): "
+            f"no plan can end there; raise the grouping bound, narrow the state or use bound = 'hull'")
 
 
 #: Up to this many robots the pairs of a state with a given spread are checked before solving
