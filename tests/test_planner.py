@@ -1230,3 +1230,20 @@ def test_a_target_wider_than_the_grouping_bound_is_refused_before_solving():
     ok = mission.replace(constraints=gp.Constraints(grouping=1.1 * width, bound="worst_case"))
     st = Start.of(ok, ok.q0)
     precheck.check_states(ok, st, gp.GroupOCP(ok)._enclosure(ok, st))  # no refusal
+
+
+def test_a_grouping_bound_over_an_isotropic_ellipse_plans():
+    """The same 3 x 3 grid keeping Sigma = 0.24 I (isotropic all the way) with grouping 1.1 times
+    its 'worst_case' width: feasible (the start's own motion, translated, keeps it), but the row
+    was 2 sqrt(rho lambda_max) through a square root with a kink at an isotropic Sigma, and IPOPT
+    stopped at 3000 iterations. Written as c I - Sigma positive semidefinite (its principal minors)
+    it plans, and every knot's ellipse is within the bound."""
+    q = np.array([[0.6 * i, 0.6 * j] for i in range(3) for j in range(3)])
+    width = 2 * np.sqrt(8 * 0.24)
+    mission = gp.Mission(q, gp.Target(mu=[10.0, 10.0], Sigma=0.24 * np.eye(2)), 10.0,
+                         gp.Workspace(bounds=[[-3.0, 14.0], [-3.0, 14.0]]), robot_radius=0.1,
+                         constraints=gp.Constraints(grouping=1.1 * width, bound="worst_case"))
+    plan = gp.plan(mission)
+    assert plan.success
+    lam_max = np.linalg.eigvalsh(plan.Phi @ plan.Sigma0 @ np.swapaxes(plan.Phi, 1, 2))[:, -1]
+    assert np.all(2 * np.sqrt(plan.rho * lam_max) <= 1.1 * width * (1 + 1e-9))

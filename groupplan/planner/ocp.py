@@ -510,11 +510,14 @@ class GroupOCP:
                 ia, ib = np.triu_indices(self.enclosure.slots, 1)
                 diff = self.Phis[k] @ (self.enclosure.V[:, ia.tolist()] - self.enclosure.V[:, ib.tolist()])
                 self.nlp.geq(D2 - ca.sum1(diff**2).T, "grouping", ("max distance", k), unit=self.unit**2)
-            else:  # the ellipse's diameter: 2 sqrt(rho lambda_max(Sigma))
+            else:  # the ellipse's diameter 2 sqrt(rho lambda_max(Sigma)) <= D: c I - Sigma positive
+                # semidefinite, c = D^2 / (4 rho), by its principal minors (smooth; lambda_max through a
+                # square root has a kink at an isotropic Sigma, where IPOPT ground 3000 iterations)
                 W = self.Phis[k] @ self.F0
                 S = W @ W.T
-                lam = 0.5 * (S[0, 0] + S[1, 1]) + ca.sqrt(0.25 * (S[0, 0] - S[1, 1]) ** 2 + S[0, 1] ** 2 + 1e-16)
-                self.nlp.geq(D2 - 4 * self.enclosure.rho * lam, "grouping", ("max distance", k), unit=self.unit**2)
+                c = D2 / (4 * self.enclosure.rho)
+                self.nlp.geq(ca.vertcat(c - S[0, 0], c - S[1, 1], (c - S[0, 0]) * (c - S[1, 1]) - S[0, 1] ** 2),
+                             "grouping", ("max distance", k), unit=self.unit**2)
 
     def _separation(self, mission):
         """Every pair at least s apart: the variance abstraction's scale decides it exactly at the
