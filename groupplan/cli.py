@@ -484,6 +484,20 @@ def _robot_list(spec, n):
     return out
 
 
+def _check_exported_plan(plan, mission):
+    """A saved plan is exported only if its own robots keep its promises: every robot's segment in
+    the free space and, with a separation, every pair apart over every interval (verify's
+    plan_free_space and plan_separation); else exit 1 naming the check, before any file is written."""
+    from .verify import check_free_space, check_separation
+
+    checks = [check_free_space(mission, plan)]
+    if mission.constraints.separation is not None:
+        checks.append(check_separation(mission, plan))
+    for c in checks:
+        if not c.passed:
+            raise _Broken(f"the saved plan breaks its own promise, nothing exported: {c.name}: {c.detail}")
+
+
 def cmd_export(args, rep):
     from . import export
     from .results import read_plan
@@ -500,6 +514,7 @@ def cmd_export(args, rep):
     if flat and args.format != "crazyswarm":
         raise InputError(f"{', '.join(flat)}: only with --format crazyswarm (the {args.format} knot table is planar)")
     robots = _robot_list(args.robots, mission.n_robots) if args.robots is not None else None
+    _check_exported_plan(plan, mission)
     out = pathlib.Path(args.out)
     if args.format == "crazyswarm":
         report = export.crazyswarm(plan, mission, out, robots=robots, z=1.0 if args.z is None else args.z,

@@ -201,3 +201,31 @@ def test_the_dense_check_is_the_same_in_blocks_and_by_k_d_tree(tunnel, tmp_path,
     d = np.linalg.norm(p[:, [2, 5], None] - p[:, None], axis=-1)
     d[:, 0, 2] = d[:, 1, 5] = np.inf
     assert ref["closest_pair"] == pytest.approx(float(d.min()), rel=1e-12)
+
+
+def test_a_saved_plan_that_breaks_its_own_promise_is_not_exported(tunnel, tmp_path, cli):
+    """export wrote Crazyswarm files for a saved plan whose robots leave the corridor (a knot in
+    the tunnel moved 1.5 m sideways, the plan otherwise self-consistent); with --smooth it blamed
+    the smoothing. The plan's free space (and separation) are checked first now: exit 1 naming
+    the check, and no file written."""
+    import copy
+
+    from groupplan import results
+    from groupplan.planner import exact_energy
+
+    mission, plan = tunnel
+    bad = copy.copy(plan)
+    bad.mu = plan.mu.copy()
+    k = int(np.argmin(np.abs(plan.mu[:, 0] - 12.5)))
+    bad.mu[k, 1] += 1.5
+    bad.energy = exact_energy(bad.times, bad.mu, bad.Phi, bad.Sigma0, bad.n_robots)
+    (tmp_path / "plan").mkdir()
+    results.write_plan(bad, mission, tmp_path / "plan")
+    for extra in ((), ("--smooth", "0.01")):
+        code, out, err = cli("export", tmp_path / "plan", "--out", tmp_path / "cs", *extra)
+        assert code == 1 and "plan_free_space" in err and err.count("\n") == 1, (code, err)
+        assert not list((tmp_path / "cs").glob("*.csv")) if (tmp_path / "cs").exists() else True
+    (tmp_path / "good").mkdir()
+    results.write_plan(plan, mission, tmp_path / "good")
+    code, out, err = cli("export", tmp_path / "good", "--out", tmp_path / "ok")
+    assert code == 0 and len(list((tmp_path / "ok").glob("robot_*.csv"))) == mission.n_robots
