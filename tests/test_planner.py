@@ -1247,3 +1247,23 @@ def test_a_grouping_bound_over_an_isotropic_ellipse_plans():
     assert plan.success
     lam_max = np.linalg.eigvalsh(plan.Phi @ plan.Sigma0 @ np.swapaxes(plan.Phi, 1, 2))[:, -1]
     assert np.all(2 * np.sqrt(plan.rho * lam_max) <= 1.1 * width * (1 + 1e-9))
+
+
+def test_paper_tunnel_ten_thousand_km_from_the_origin_is_the_same_plan():
+    """Every coordinate of paper_tunnel moved by 1e7 m: the means were IPOPT variables of 1e7 m
+    (in the planner's unit, ~4e5), whose steps IPOPT measures relative to their size, and it
+    stopped with Search_Direction_Becomes_Too_Small after 15 iterations. The means are offsets
+    from the workspace's centre now: the plan's energy is the one at the origin to 1e-9
+    (measured 1.8e-10; IPOPT stops at its acceptable level, the rows' rounding at 1e7 m being
+    ~1e-9 m), and at 1e6 m to 1e-10 (measured 7e-12)."""
+    import warnings
+
+    from groupplan.fullstate import _shifted
+
+    mission = gp.missions.load("paper_tunnel")
+    ref = gp.plan(mission).energy
+    for offset, tol in ((1e6, 1e-10), (1e7, 1e-9)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the acceptable level's warning
+            far = gp.plan(_shifted(mission, [offset, offset]))
+        assert far.success and far.energy == pytest.approx(ref, rel=tol), offset

@@ -403,7 +403,10 @@ class GroupOCP:
         self.mu0 = nlp.param("mu0", 2)
         self.F0 = nlp.param("F0", 2, 2)
         self.enclosure.declare(nlp)
-        self.MU = ca.horzcat(self.mu0, nlp.var("mu", 2, K, unit=self.unit))
+        # the means as offsets from the workspace's centre: far from the origin (UTM coordinates)
+        # IPOPT's steps are relative to the variables' size, and means of 1e7 m stalled it
+        self.centre = mission.workspace.bounds.vertices.mean(axis=0)
+        self.MU = ca.horzcat(self.mu0, ca.DM(self.centre) + nlp.var("mu", 2, K, unit=self.unit))
         P = nlp.var("phi", ab.n_phi, K)
         self.Phis = [ca.DM.eye(2)] + [ab.phi_matrix(P[:, k]) for k in range(K)]
         if mission.T is None:
@@ -631,7 +634,7 @@ class GroupOCP:
             Phi_k = (1 - s) * np.eye(2) + s * Tm
             mu_k = mu_w
             T_w = mission.T if mission.T is not None else 0.5 * sum(mission.T_bounds)
-        values = {"mu": mu_k[1:].T, "phi": np.array([ab.phi_vector(P) for P in Phi_k[1:]]).T}
+        values = {"mu": (mu_k[1:] - self.centre).T, "phi": np.array([ab.phi_vector(P) for P in Phi_k[1:]]).T}
         if mission.T is None:
             values["T"] = T_w
         values.update(self._gram(Phi_k))
@@ -889,7 +892,7 @@ class GroupOCP:
         """Knot times, means (K + 1, 2) and maps (K + 1, 2, 2) of a flat vector of the program."""
         ab, K = mission.abstraction, self.K
         blocks = self.nlp.blocks
-        mu = np.vstack([st.mu0, blocks["mu"].read(x).T])
+        mu = np.vstack([st.mu0, blocks["mu"].read(x).T + self.centre])
         Phi = np.concatenate([np.eye(2)[None], ab.phi_values(blocks["phi"].read(x).T)])
         T = float(blocks["T"].read(x).ravel()[0]) if mission.T is None else mission.T
         return np.linspace(0.0, T, K + 1), mu, Phi
