@@ -72,6 +72,9 @@ SEPARATION_SLACK = 1e-6
 #: plans the same and 3 within 0.3 % (two lower). Every round at 1e-3 was worse: the rounds
 #: settled differently and the three variants tried outgrew their pair slots (rebuilt once or twice).
 MU_INIT = {"warm": 1e-5, "cold": 1e-3}
+#: A workspace whose centre is this many times its size from the origin is planned with the means
+#: as offsets from that centre (as the full-state reference is solved about the robots' mean).
+FAR_FROM_ORIGIN = 100.0
 #: Estimated constraint rows above which a mission is refused before building (a documented limit).
 MAX_ROWS = 250_000
 #: Among obstacles (no corridor cells), a plan IPOPT declares infeasible is tried again from warm
@@ -403,9 +406,12 @@ class GroupOCP:
         self.mu0 = nlp.param("mu0", 2)
         self.F0 = nlp.param("F0", 2, 2)
         self.enclosure.declare(nlp)
-        # the means as offsets from the workspace's centre: far from the origin (UTM coordinates)
-        # IPOPT's steps are relative to the variables' size, and means of 1e7 m stalled it
-        self.centre = mission.workspace.bounds.vertices.mean(axis=0)
+        # far from the origin (UTM coordinates) the means are offsets from the workspace's centre:
+        # IPOPT measures its steps relative to the variables' size, and means of 1e7 m stalled it
+        # (nearer, the means themselves: the same iterates as always; an offset there changed
+        # which local optimum one obstacle mission's rounds reached, 705.04 -> 708.62)
+        centre = mission.workspace.bounds.vertices.mean(axis=0)
+        self.centre = centre if np.abs(centre).max() > FAR_FROM_ORIGIN * mission.workspace.extent else np.zeros(2)
         self.MU = ca.horzcat(self.mu0, ca.DM(self.centre) + nlp.var("mu", 2, K, unit=self.unit))
         P = nlp.var("phi", ab.n_phi, K)
         self.Phis = [ca.DM.eye(2)] + [ab.phi_matrix(P[:, k]) for k in range(K)]
