@@ -190,7 +190,8 @@ def test_runs_fall_back_to_numpy_without_numba(small_swarm, monkeypatch):
 def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere():
     """The incremental free-space monitor against brute force at every step: robots fly in their
     own directions towards and through the walls; the monitor's worst value equals the exact minimum whenever that is
-    below the band, is a lower bound otherwise, and it counts exactly the robots ever outside."""
+    below the band, is a lower bound otherwise, and it counts exactly the robots ever outside, at a step or on the
+    straight segment between two steps (every robot's segment tested exactly here, Workspace.segments_clearance)."""
     ws = gp.missions.load("s_bend").workspace
     rng = np.random.default_rng(11)
     cell = ws.free_cells[0]
@@ -201,17 +202,25 @@ def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere
     ever_out = np.zeros(len(q), bool)
     velocity = rng.normal(size=q.shape)  # each robot its own: far ones can overtake near ones
     checked_exact = 0
+    prev = None
     for step in range(300):
         exact = ws.clearance(q, 0.1)
         ever_out |= exact < monitor.limit
+        between = np.zeros(len(q), bool)
+        if prev is not None:
+            gap, obstacle = ws.segments_clearance(prev, q, 0.1)
+            between = ((gap > 0) | (obstacle < monitor.limit)) & ~ever_out
+            ever_out |= between
         value = monitor(step * 0.01, q, None)
-        if exact.min() < monitor.band:
+        if between.any():  # a robot left and came back between two steps: deeper than either step says
+            assert value < monitor.limit and value <= exact.min() + 1e-12
+        elif exact.min() < monitor.band:
             assert value == pytest.approx(exact.min(), rel=0, abs=1e-12)
             checked_exact += 1
         else:
             assert value <= exact.min() + 1e-12
         move = 0.001 * ws.extent * velocity  # several steps between full evaluations
-        q = q + move
+        prev, q = q, q + move
         monitor.moved(np.sqrt((move ** 2).sum(axis=1)).max())
     assert checked_exact > 100 and ever_out.sum() > 0
     assert np.array_equal(monitor.outside, ever_out)

@@ -264,3 +264,29 @@ def test_a_plan_with_knots_off_one_grid_is_refused_at_the_default_period(tunnel)
         gp.track(mission, moved)
     run = gp.track(mission, moved, control_period=0.01, snapshots=0)
     assert not run.exact and "energy" not in [p.name for p in run.promises]
+
+
+def test_a_corner_cut_between_two_steps_breaks_the_free_space_promise(tunnel):
+    """paper_tunnel's knots 24-26 moved by (0.401, 0.166): at every integration step each robot is
+    in the free space, but robot 9 cuts the tunnel's corner by ~1 mm between two steps (the
+    plan's exact segment test, plan_free_space, sees it: 0.0139 of interval 25 outside). The run
+    said 'kept'. Between two steps a robot moves straight (the velocity hold), so the monitor
+    tests that segment exactly for the robots whose two clearances do not rule a cut out (by
+    1-Lipschitz continuity, (c0 + c1 - |step|) / 2 bounds it below): broken now, robot 9 named.
+    The shipped plan's run keeps the promise."""
+    import importlib
+
+    from groupplan.planner import exact_energy
+
+    check_free_space = importlib.import_module("groupplan.verify").check_free_space
+    mission, plan = tunnel
+    bent = copy.copy(plan)
+    bent.mu = plan.mu.copy()
+    bent.mu[24:27] += [0.401, 0.166]
+    bent.energy = exact_energy(bent.times, bent.mu, bent.Phi, bent.Sigma0, bent.n_robots)
+    assert not check_free_space(mission, bent).passed
+    run = gp.track(mission, bent, snapshots=0)
+    free = next(p for p in run.promises if p.name == "free space")
+    assert not free.kept and free.count >= 1 and "robot 9" in free.detail
+    assert free.worst < 0 and 1.25 - 0.02 <= free.t <= 1.25 + 0.03
+    assert next(p for p in gp.track(mission, plan, snapshots=0).promises if p.name == "free space").kept

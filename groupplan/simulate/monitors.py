@@ -98,6 +98,7 @@ class Clearance(Monitor):
         self.outside = np.zeros(n_robots, bool)
         self.band = 0.02 * workspace.extent
         self._near, self._rest, self._n, self._since = None, np.inf, -1, 0.0
+        self._prev, self._prev_c = None, None  # the last step's positions and clearances (inf: not evaluated)
 
     @property
     def count(self):
@@ -118,8 +119,10 @@ class Clearance(Monitor):
                 self._rest_at = int(far[np.argmin(c[far])]) if far.size else -1
                 self._rest = float(c[self._rest_at]) if far.size else np.inf
             bad = np.flatnonzero(c < self.limit)
+            evaluated = np.arange(q.shape[0])
         else:
             c = self.workspace.clearance(q[self._near], self.radius)
+            evaluated = self._near
             k = int(np.argmin(c)) if c.size else -1
             worst = float(c[k]) if c.size else np.inf
             at = int(self._near[k]) if c.size else -1
@@ -128,8 +131,53 @@ class Clearance(Monitor):
             bad = self._near[c < self.limit]
         if bad.size:
             self.outside[ids[bad] if ids is not None else bad] = True
-        self._note(t, worst, f"robot {int(ids[at]) if ids is not None else at} at {np.round(q[at], 4).tolist()}")
+        where = f"robot {int(ids[at]) if ids is not None else at} at {np.round(q[at], 4).tolist()}"
+        cut = self._between(q, ids, c, evaluated)
+        if cut is not None and cut[0] < worst:
+            worst, where = cut
+        self._note(t, worst, where)
         return worst
+
+    def _between(self, q, ids, c, evaluated):
+        """The straight motion since the last step (the velocity hold moves each robot on a
+        segment between steps), tested exactly for the robots whose two clearances do not rule a
+        cut out: along a segment of length L the clearance is at least (c0 + c1 - L) / 2 (it is
+        1-Lipschitz). Robots whose segment leaves the free space are marked outside; returns the
+        worst clearance sampled along those segments and where, or None. The last step is kept
+        for the robots within the band only (the others are farther from the boundary than any
+        step's travel); only while every robot is present (ids None): after a change of robots
+        the test starts again from the next step."""
+        n = q.shape[0]
+        if ids is not None or self._prev is None or self._prev.shape != q.shape:
+            self._prev, self._prev_c, self._rows = None, None, None
+            if ids is not None:
+                return None
+            self._prev, self._prev_c, self._rows = np.empty_like(q), np.full(n, np.inf), np.zeros(0, int)
+        out = None
+        before = self._prev_c[evaluated]
+        known = np.isfinite(before)
+        if known.any():
+            e, c0, c1 = evaluated[known], before[known], c[known]
+            step = np.linalg.norm(q[e] - self._prev[e], axis=1)
+            suspect = e[(c0 + c1 - step) / 2 < self.limit]
+            if suspect.size:
+                gap, obstacle = self.workspace.segments_clearance(self._prev[suspect], q[suspect], self.radius)
+                cut = suspect[(gap > 0) | (obstacle < self.limit)]
+                if cut.size:
+                    self.outside[cut] = True
+                    s = np.linspace(0.0, 1.0, 65)[:, None, None]
+                    pts = (1 - s) * self._prev[cut][None] + s * q[cut][None]  # (65, R, 2)
+                    depth = self.workspace.clearance(pts.reshape(-1, 2), self.radius).reshape(65, -1)
+                    k = np.unravel_index(int(np.argmin(depth)), depth.shape)
+                    # the exact test is the verdict; the sampled depth only says how deep
+                    out = (min(float(depth[k]), 2 * self.limit),
+                           f"robot {int(cut[k[1]])} at {np.round(pts[k[0], k[1]], 4).tolist()} (between two steps)")
+        self._prev_c[self._rows] = np.inf
+        near = c < self.band
+        self._rows = evaluated[near]
+        self._prev[self._rows] = q[self._rows]
+        self._prev_c[self._rows] = c[near]
+        return out
 
 
 class Separation(Monitor):
