@@ -472,6 +472,8 @@ def _robot_list(spec, n):
     for part in spec.split(","):
         a, dash, b = part.strip().partition("-")
         try:
+            if not (a.isascii() and b.isascii()):  # int() reads any script's digits: '١' was robot 1
+                raise ValueError(part)
             lo, hi = int(a), int(b) if dash else int(a)
         except ValueError as exc:
             raise InputError(f"--robots must be indices and ranges such as 0,3,5-9; got {spec!r}") from exc

@@ -162,6 +162,8 @@ def test_an_export_replaces_an_earlier_one_and_an_unsafe_one_is_not_left(tunnel,
     ("0,0", "more than once"),
     ("10", "in [0, 9]"),
     ("-1", "must be indices"),
+    ("\u0661", "must be indices"),  # ARABIC-INDIC DIGIT ONE: int() reads it, and it was robot 1
+    ("0-\u0663", "must be indices"),
 ])
 def test_export_robot_lists_are_checked_before_they_are_expanded(spec, named):
     from groupplan.cli import _robot_list

@@ -290,3 +290,12 @@ def test_a_corner_cut_between_two_steps_breaks_the_free_space_promise(tunnel):
     assert not free.kept and free.count >= 1 and "robot 9" in free.detail
     assert free.worst < 0 and 1.25 - 0.02 <= free.t <= 1.25 + 0.03
     assert next(p for p in gp.track(mission, plan, snapshots=0).promises if p.name == "free space").kept
+
+
+def test_a_delay_too_long_to_extrapolate_names_the_delay_not_the_noise(tunnel):
+    """With an 8-period delay applied as received (predict=False, no noise) the broadcast
+    extrapolated over 0.08 s leaves G at t = 1.2: the message blamed faults.broadcast_noise, which
+    was not set; it names the lag and the delay now."""
+    mission, plan = tunnel
+    with pytest.raises(gp.SimulationError, match=r"extrapolated over 0.08 s .* reduce faults.delay"):
+        gp.track(mission, plan, faults=gp.Faults(delay=8, predict=False), snapshots=0)

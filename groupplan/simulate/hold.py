@@ -34,9 +34,10 @@ def _state_at(abstraction, g_b, cmd_b, lag, t):
     mu, S = abstraction.unpack(g_b + lag * cmd_b)
     ok, _ = abstraction.spread_valid(S)
     if not ok:
-        raise SimulationError(f"t = {t:.6g}: the broadcast group state{' extrapolated' if lag else ''} is outside G "
-                              f"(its spread is not positive definite); reduce faults.broadcast_noise or the control "
-                              f"period")
+        why = (f"extrapolated over {lag:.6g} s (the broadcast's delay and the control period) is outside G (its "
+               f"spread is not positive definite): reduce faults.delay, faults.broadcast_noise or the control period"
+               if lag else "is outside G (its spread is not positive definite): reduce faults.broadcast_noise")
+        raise SimulationError(f"t = {t:.6g}: the broadcast group state {why}")
     return mu, S
 
 
