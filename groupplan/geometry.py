@@ -196,12 +196,15 @@ class ConvexPolygon:
             if len(pts) < 3:
                 raise InputError(f"{self.name}: lies outside workspace.bounds", key=self.name)
         v = np.array(pts)
-        # drop repeated and collinear vertices the clipping leaves
+        # drop repeated and collinear vertices the clipping leaves: collinear when the vertex is
+        # within the length tolerance of its neighbours' line (the cross product is a length
+        # times the chord; it was compared with a tolerance scaled by the coordinates twice, and
+        # at 1e7 m every corner counted as collinear)
         keep = []
         for i in range(len(v)):
             prev, cur, nxt = v[i - 1], v[i], v[(i + 1) % len(v)]
             cross = (cur[0] - prev[0]) * (nxt[1] - cur[1]) - (cur[1] - prev[1]) * (nxt[0] - cur[0])
-            if np.linalg.norm(cur - prev) > tol and cross > tol * max(1.0, np.abs(v).max()):
+            if np.linalg.norm(cur - prev) > tol and cross > tol * np.linalg.norm(nxt - prev):
                 keep.append(cur)
         return ConvexPolygon(np.array(keep), name=self.name)
 

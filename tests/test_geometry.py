@@ -775,3 +775,19 @@ def test_polygons_far_from_the_origin_are_judged_by_their_own_size():
         assert np.allclose(box.A @ [offset + 6.0, 4.5] - box.b, [-4.5, -6.0, -4.5, -6.0])
         with pytest.raises(InputError, match="vertex 1 is collinear with its neighbours"):
             ConvexPolygon([[offset, 0.0], [offset + 6.0, 0.0], [offset + 12.0, 0.0], [offset + 12.0, 9.0]])
+
+
+def test_clipping_keeps_a_cells_corners_far_from_the_origin():
+    """s_bend moved by 1e7 m was refused when built ('corridor[2]: vertices must have shape (n, 2)'):
+    clip dropped every vertex as collinear, comparing the turn's cross product (a length squared)
+    with a tolerance scaled by the coordinates twice (1e-12 |v|^2 = 100 m^2 at 1e7 m). A vertex is
+    collinear now when its distance from the line of its neighbours is under the length tolerance:
+    the clipped cells have the same corners as at the origin, moved."""
+    import groupplan as gp
+    from groupplan.fullstate import _shifted
+
+    mission = gp.missions.load("s_bend")
+    far = _shifted(mission, [1e7, 1e7])
+    for near_cell, far_cell in zip(mission.workspace.free_cells, far.workspace.free_cells):
+        assert far_cell.vertices.shape == near_cell.vertices.shape
+        assert np.abs(far_cell.vertices - 1e7 - near_cell.vertices).max() < 1e-8 * 1e7 * 1e-1
