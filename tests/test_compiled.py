@@ -202,14 +202,16 @@ def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere
     ever_out = np.zeros(len(q), bool)
     velocity = rng.normal(size=q.shape)  # each robot its own: far ones can overtake near ones
     checked_exact = 0
-    prev = None
+    prev = prev_exact = None
+    reach = 0.001 * ws.extent * np.sqrt((velocity ** 2).sum(axis=1))  # each robot's step
     for step in range(300):
         exact = ws.clearance(q, 0.1)
         ever_out |= exact < monitor.limit
         between = np.zeros(len(q), bool)
-        if prev is not None:
-            gap, obstacle = ws.segments_clearance(prev, q, 0.1)
-            between = ((gap > 0) | (obstacle < monitor.limit)) & ~ever_out
+        if prev is not None:  # a robot farther from the boundary than its step, at one end, cannot cross it
+            maybe = np.flatnonzero(np.minimum(prev_exact, exact) < reach)
+            gap, obstacle = ws.segments_clearance(prev[maybe], q[maybe], 0.1)
+            between[maybe] = ((gap > 0) | (obstacle < monitor.limit)) & ~ever_out[maybe]
             ever_out |= between
         value = monitor(step * 0.01, q, None)
         if between.any():  # a robot left and came back between two steps: deeper than either step says
@@ -220,7 +222,7 @@ def test_the_free_space_monitor_is_exact_near_the_boundary_and_a_bound_elsewhere
         else:
             assert value <= exact.min() + 1e-12
         move = 0.001 * ws.extent * velocity  # several steps between full evaluations
-        prev, q = q, q + move
+        prev, prev_exact, q = q, exact, q + move
         monitor.moved(np.sqrt((move ** 2).sum(axis=1)).max())
     assert checked_exact > 100 and ever_out.sum() > 0
     assert np.array_equal(monitor.outside, ever_out)

@@ -159,7 +159,9 @@ class Clearance(Monitor):
         if known.any():
             e, c0, c1 = evaluated[known], before[known], c[known]
             step = np.linalg.norm(q[e] - self._prev[e], axis=1)
-            suspect = e[(c0 + c1 - step) / 2 < self.limit]
+            # inside at both steps, and not ruled out between them (a robot outside at a step is
+            # seen there already)
+            suspect = e[((c0 + c1 - step) / 2 < self.limit) & (c0 >= self.limit) & (c1 >= self.limit)]
             if suspect.size:
                 gap, obstacle = self.workspace.segments_clearance(self._prev[suspect], q[suspect], self.radius)
                 cut = suspect[(gap > 0) | (obstacle < self.limit)]
