@@ -230,7 +230,21 @@ def diameter(q):
     return float(pdist(q).max())
 
 
-class Grouping(Monitor):
+class _Bound(Monitor):
+    """A monitor of one bound ``value`` on the group, broken by more than 1e-6 of it relative;
+    its count is the steps at which it was broken."""
+
+    def __init__(self, value):
+        super().__init__()
+        self.limit = -1e-6 * float(value)
+        self.steps_broken = 0
+
+    @property
+    def count(self):
+        return self.steps_broken
+
+
+class Grouping(_Bound):
     """The widest pair of robots (every robot, every step); the promise that every pair stays
     within ``grouping`` is broken above it by more than 1e-6 relative. Reported as grouping minus
     the widest distance (> 0 kept)."""
@@ -238,14 +252,8 @@ class Grouping(Monitor):
     name = "grouping"
 
     def __init__(self, grouping):
-        super().__init__()
+        super().__init__(grouping)
         self.grouping = float(grouping)
-        self.limit = -1e-6 * self.grouping
-        self.steps_broken = 0
-
-    @property
-    def count(self):
-        return self.steps_broken
 
     def __call__(self, t, q, ids):
         value = self.grouping - diameter(q)
@@ -254,7 +262,7 @@ class Grouping(Monitor):
         return value
 
 
-class Degeneracy(Monitor):
+class Degeneracy(_Bound):
     """The smallest eigenvalue of the robots' covariance (every step, the robots present); the
     promise that it stays at or above ``floor`` (the mission's min_eigenvalue) is broken below it
     by more than 1e-6 relative. Reported as lambda_min minus the floor (> 0 kept)."""
@@ -262,14 +270,8 @@ class Degeneracy(Monitor):
     name = "degeneracy"
 
     def __init__(self, floor):
-        super().__init__()
+        super().__init__(floor)
         self.floor = float(floor)
-        self.limit = -1e-6 * self.floor
-        self.steps_broken = 0
-
-    @property
-    def count(self):
-        return self.steps_broken
 
     def __call__(self, t, q, ids):
         if len(q) < 2:
