@@ -292,26 +292,32 @@ def check_energy(mission, plan):
                  f"robots' own energy {robots:.9g} vs the plan's {plan.energy:.9g}")
 
 
-#: How much cheaper than the plan a re-solve from the plan itself may come before the plan is
-#: called no local optimum: the separation rounds' own resolution (they raise a knot's target
-#: by 1.5 times a dip, so two routes to a certified plan differ by up to ~7e-5 relative).
+#: How much cheaper than the plan a local re-solve from the plan itself may come before the
+#: plan is called no local optimum (IPOPT's tolerance on the rounds' last solve, and their
+#: certification, leave a few 1e-6 relative).
 LOCAL_OPTIMUM_TOLERANCE = 1e-4
+#: The local re-solve keeps every variable of the program within this much of the plan's value
+#: (relative where the value is over one, in the program's unit of length): 5 cm on a metre
+#: formation, 5 % of a map's entries.
+LOCAL_RADIUS = 0.05
 
 
 def check_local_optimum(mission, plan):
-    """IPOPT re-solves the mission from the plan itself (same K and cells): a local optimum
+    """IPOPT re-solves the mission from the plan itself (same K and cells), every variable kept
+    within :data:`LOCAL_RADIUS` of the plan (:meth:`GroupOCP.local_solve`): a local optimum
     stays where it is, so a re-solve that lowers the cost (energy, or T for a minimum-time
     mission) by more than :data:`LOCAL_OPTIMUM_TOLERANCE` shows the plan is none. (Every other
     check bounds the plan from one side only: feasible, consistent, not under the full-state
-    optimum; a detour of any size passed them.) No re-solve to compare with is not a verdict."""
+    optimum; a detour of any size passed them. Without the box the re-solve may reach another
+    local optimum: from plans that were local optima, ones 3e-4 to 7e-4 cheaper, their maps
+    rotated by up to 0.65.) No re-solve to compare with is not a verdict."""
     from .planner import GroupOCP
 
     time_cost = mission.cost == "time"
     what = "T" if time_cost else "energy"
     ours = plan.T if time_cost else plan.energy
     try:
-        again = GroupOCP(mission, intervals=plan.K).solve(warm_start=plan, schedule=list(plan.cells),
-                                                          raise_on_failure=False)
+        again = GroupOCP(mission, intervals=plan.K).local_solve(plan, LOCAL_RADIUS)
     except GroupPlanError as exc:
         return Check("plan_local_optimum", np.nan, LOCAL_OPTIMUM_TOLERANCE, None,
                      f"no re-solve from the plan to compare with ({str(exc)[:200]})")
@@ -322,7 +328,8 @@ def check_local_optimum(mission, plan):
     drop = (ours - theirs) / max(abs(ours), 1e-300)
     verdict = "" if drop <= LOCAL_OPTIMUM_TOLERANCE else ": the plan is not a local optimum"
     return Check("plan_local_optimum", drop, LOCAL_OPTIMUM_TOLERANCE, drop <= LOCAL_OPTIMUM_TOLERANCE,
-                 f"IPOPT re-solving the mission from the plan (K = {plan.K}, its cells): {what} {theirs:.9g} vs the "
+                 f"IPOPT re-solving the mission from the plan (K = {plan.K}, its cells, every variable within "
+                 f"{LOCAL_RADIUS:g} of the plan): {what} {theirs:.9g} vs the "
                  f"plan's {ours:.9g}, {abs(drop):.2e} {'lower' if drop >= 0 else 'higher'}{verdict}",
                  {"re_solved": theirs})
 

@@ -356,8 +356,9 @@ def test_a_plan_far_from_a_local_optimum_fails_plan_local_optimum(tunnel):
     """Nothing bounded a saved plan's energy from above: paper_tunnel's mean path bent by up to
     2 m over knots 1-14 in the open area (energy 713 -> about 975, every robot still in the free
     space, the energy self-consistent) passed every check. IPOPT re-solving the mission from the
-    plan itself (same K and cells) now lowers its energy by about a quarter, and the check fails;
-    from the true plan the re-solve stays within 1e-4 (it gives the same plan to ~1e-9 here)."""
+    plan itself (same K and cells, every variable within verify.LOCAL_RADIUS of the plan) now
+    lowers its energy by a tenth (0.103: it goes downhill as far as the box lets it), and the
+    check fails; from the true plan the re-solve stays within 1e-4 (the same plan to ~1e-9 here)."""
     mission, plan = tunnel
     ok = gp.verify(mission, plan, full_state=False)
     row = ok.checks[[c.name for c in ok.checks].index("plan_local_optimum")]
@@ -370,5 +371,5 @@ def test_a_plan_far_from_a_local_optimum_fails_plan_local_optimum(tunnel):
     report = gp.verify(mission, bent, full_state=False)
     by_name = {c.name: c for c in report.checks}
     assert by_name["plan_free_space"].passed and by_name["plan_energy"].passed
-    assert by_name["plan_local_optimum"].passed is False and by_name["plan_local_optimum"].value > 0.2
+    assert by_name["plan_local_optimum"].passed is False and by_name["plan_local_optimum"].value > 0.05
     assert "not a local optimum" in by_name["plan_local_optimum"].detail

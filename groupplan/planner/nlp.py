@@ -309,13 +309,15 @@ class Compiled:
             x0[block.start:block.stop] = block.flat(value)
         return np.clip(x0, self.lbx, self.ubx)
 
-    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, progress=None, cold=False):
+    def solve(self, x0, p, *, lam_g0=None, lam_x0=None, progress=None, cold=False, box=None):
         """Solve from x0 with parameters p (and multipliers, for a warm start); ``progress`` is
         called as ``progress(iteration, objective)`` if the program was compiled with progress.
-        With ``cold`` the solver of the ``cold_options`` (if compiled with them) solves."""
+        With ``cold`` the solver of the ``cold_options`` (if compiled with them) solves. ``box``:
+        ``(lbx, ubx)`` for this solve instead of the program's own variable bounds."""
         if self.callback is not None:
             self.callback.report, self.callback.count = progress, 0
-        args = dict(x0=x0, p=p, lbg=self.lbg, ubg=self.ubg, lbx=self.lbx, ubx=self.ubx)
+        lbx, ubx = (self.lbx, self.ubx) if box is None else box
+        args = dict(x0=x0, p=p, lbg=self.lbg, ubg=self.ubg, lbx=lbx, ubx=ubx)
         if lam_g0 is not None:
             args["lam_g0"] = lam_g0
         if lam_x0 is not None:

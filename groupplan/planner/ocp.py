@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import as_whole
+from .._validate import as_real, as_whole
 from ..errors import InfeasibleProblemError, InputError, IterationLimitError, SolverError
 from ..mission import MAX_INTERVALS, Mission, Target
 from . import pair_rows, precheck
@@ -171,6 +171,7 @@ class GroupOCP:
         self._key = None
         self._last = None
         self._last_targets = None  # the last solve's separation targets (K,), where it raised them
+        self._radius = None  # see local_solve
         self.builds = 0
         self._check_size()
 
@@ -257,6 +258,22 @@ class GroupOCP:
             warnings.warn(f"IPOPT stopped at an acceptable but not optimal point ({result.ipopt_status}); the plan's "
                           f"margins are in plan.margins", stacklevel=2)
         return result
+
+    def local_solve(self, plan, radius):
+        """Re-solve from ``plan`` (same K; its cells) with every variable of the program kept
+        within ``radius`` of its value at the plan (relative to its size where that is over one,
+        in the program's units): a local optimum stays where it is, any other plan moves
+        downhill within the box. (A re-solve without the box may reach another local optimum;
+        two of those can differ by more than a tolerance can tell from a plan that is none.)
+        Returns the Plan, with its status (nothing is raised for a failed solve)."""
+        if not isinstance(plan, Plan):
+            raise InputError(f"plan must be a groupplan.Plan; got {type(plan).__name__}")
+        radius = as_real(radius, "radius", low=0.0, low_open=True)
+        self._radius = radius
+        try:
+            return self.solve(warm_start=plan, schedule=list(plan.cells), raise_on_failure=False)
+        finally:
+            self._radius = None
 
     def _check_solve_args(self, warm_start, verbose, raise_on_failure, progress):
         if isinstance(warm_start, Plan):
@@ -702,8 +719,15 @@ class GroupOCP:
         where a slotted pair dips between the instants it is held at)."""
         params, x0, lam = self._start(mission, st, mu_w, warm_start, rebuilt)
         solve_time, rounds, iterations, streaks = 0.0, 0, 0, [0, 0]
+        box = None
         while True:
-            sol = self._compiled.solve(x0, self._packed(params), progress=self._progress, cold=not lam, **lam)
+            if self._radius is not None and (box is None or box[0].size != x0.size):
+                # a local re-solve: every variable near where it starts (after a rebuild with
+                # more slots, near where it is)
+                reach = self._radius * np.maximum(1.0, np.abs(x0))
+                box = (np.maximum(self._compiled.lbx, x0 - reach), np.minimum(self._compiled.ubx, x0 + reach))
+            sol = self._compiled.solve(x0, self._packed(params), progress=self._progress, cold=not lam, box=box,
+                                       **lam)
             solve_time += sol.solve_time
             iterations += sol.iterations
             rounds += 1

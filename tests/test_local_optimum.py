@@ -1,0 +1,100 @@
+"""verify's local-optimum check on missions written by an outside review (not shipped): nine
+robots between wall slabs, where the formation turns through the gaps and its closest pairs dip
+between knots. Their plans are local optima; a re-solve from them without a box around the plan
+reached other local optima (maps rotated by up to 0.65), 3.9e-4 and 6.8e-4 cheaper, and the
+check called the plans none, so `groupplan plan` exited 1 on feasible missions."""
+
+import copy
+import tomllib
+
+import numpy as np
+import pytest
+
+import groupplan as gp
+from groupplan.planner.result import exact_energy
+from groupplan.problem import mission_from_document
+from groupplan.verify import LOCAL_OPTIMUM_TOLERANCE, LOCAL_RADIUS, check_local_optimum
+
+U_OBSTACLE = """
+name = "u_obstacle"
+abstraction = "covariance"
+robot_radius = 0.1
+[robots]
+grid = { origin = [0.0, 0.0], shape = [3, 3], spacing = 0.5 }
+[horizon]
+T = 20.0
+[target]
+mu = [10.0, 0.5]
+Sigma = [[0.17, 0.0], [0.0, 0.17]]
+[workspace]
+bounds = [[-3.0, 16.0], [-8.0, 9.0]]
+polygons = [
+  [[7.0, -3.0], [8.0, -3.0], [8.0, 4.0], [7.0, 4.0]],
+  [[8.0, 3.0], [12.0, 3.0], [12.0, 4.0], [8.0, 4.0]],
+  [[8.0, -3.0], [12.0, -3.0], [12.0, -2.0], [8.0, -2.0]],
+]
+[constraints]
+separation = 0.3
+"""
+
+SLALOM = """
+name = "slalom"
+abstraction = "covariance"
+robot_radius = 0.1
+[robots]
+grid = { origin = [0.0, -0.5], shape = [3, 3], spacing = 0.5 }
+[horizon]
+T = 20.0
+[target]
+mu = [24.0, 0.0]
+Sigma = [[0.17, 0.0], [0.0, 0.17]]
+[workspace]
+bounds = [[-2.0, 27.0], [-6.0, 6.0]]
+polygons = [
+  [[5.0, -6.0], [6.0, -6.0], [6.0, 2.0], [5.0, 2.0]],
+  [[11.0, -2.0], [12.0, -2.0], [12.0, 6.0], [11.0, 6.0]],
+  [[17.0, -6.0], [18.0, -6.0], [18.0, 2.0], [17.0, 2.0]],
+]
+[constraints]
+separation = 0.3
+max_speed = 5.0
+"""
+
+
+@pytest.mark.slow  # each mission: a plan (two rounds) and a local re-solve from it, ~5 s
+@pytest.mark.parametrize("text", [U_OBSTACLE, SLALOM], ids=["u_obstacle", "slalom"])
+def test_a_plan_whose_pairs_dip_between_knots_passes_the_local_optimum_check(text):
+    """The check re-solves within LOCAL_RADIUS of the plan: it stays (measured: 2.3e-8 lower on
+    u_obstacle, 3.1e-7 higher on slalom, IPOPT's tolerance on a few rounds), under the check's
+    1e-4. Before the box: 6.8e-4 and 3.9e-4 lower, failed."""
+    mission = mission_from_document(tomllib.loads(text))
+    plan = gp.plan(mission)
+    assert plan.margins["separation (every pair, every t)"]["min"] >= -1e-9
+    check = check_local_optimum(mission, plan)
+    assert check.passed, check.detail
+    assert abs(check.value) <= LOCAL_OPTIMUM_TOLERANCE
+
+
+@pytest.mark.slow  # a plan of u_obstacle and two re-solves from it, ~6 s
+def test_a_local_solve_keeps_every_variable_in_its_box():
+    """GroupOCP.local_solve from a plan moved off its optimum (the means of knots 10-30 shifted
+    by 0.3 m): the re-solve's means stay within LOCAL_RADIUS of the moved plan's (in the
+    program's unit of length, 1 m here, relative where a mean is over one unit),
+    to IPOPT's bound relaxation (1e-8 relative), and it is cheaper than the moved plan (it went
+    downhill); the unboxed re-solve from the same plan goes further than the box."""
+    mission = mission_from_document(tomllib.loads(U_OBSTACLE))
+    plan = gp.plan(mission)
+    mu = plan.mu.copy()
+    mu[10:31] += np.array([0.0, 0.3])
+    moved = copy.copy(plan)
+    moved.mu = mu
+    moved.energy = exact_energy(plan.times, mu, plan.Phi, plan.Sigma0, plan.n_robots)
+    ocp = gp.GroupOCP(mission, intervals=plan.K)
+    local = ocp.local_solve(moved, LOCAL_RADIUS)
+    assert local.success
+    # IPOPT relaxes a bound by 1e-8 of its size (bound_relax_factor): 1e-7 of a mean is room for that
+    reach = LOCAL_RADIUS * np.maximum(ocp.unit, np.abs(mu[1:])) + 1e-7 * np.maximum(1.0, np.abs(mu[1:]))
+    assert np.all(np.abs(local.mu[1:] - mu[1:]) <= reach)
+    assert local.energy < moved.energy
+    free = ocp.solve(warm_start=moved, schedule=list(plan.cells))
+    assert np.abs(free.mu[1:] - mu[1:]).max() > 2 * LOCAL_RADIUS
