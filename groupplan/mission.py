@@ -14,6 +14,8 @@ length units per second, energies in length^2 per second (the integral of the ro
 speeds).
 """
 
+import copy
+
 import numpy as np
 
 from ._validate import MAX_GAIN, MAX_MAGNITUDE, as_array, as_positions, as_real, as_whole, check_choice
@@ -436,12 +438,33 @@ class Mission(_Frozen):
             _build(TrackingOptions, tracking or {}, "tracking")
         self.constraints = self._constraints(constraints)
         self.waypoints = self._waypoints(waypoints)
+        self.target = self._in_bounds(self.target)
+        self.waypoints = tuple(self._in_bounds(w) for w in self.waypoints)
         self.robots_spec = robots_spec
         self._freeze()
         self._check_robots()
         self._check_budget()
 
     # ------------------------------------------------------------------ validation pieces
+    def _in_bounds(self, state):
+        """The state with its region cut to workspace.bounds: the bounds hold the group anyway,
+        so the states allowed are the same, and the planner's warm start (the region's centre)
+        and the target's tolerance (its inscribed radius) see the part that counts (a region
+        reaching 1e4 m past 15 m bounds aimed the warm start 5 km away, and IPOPT called the
+        mission infeasible)."""
+        if state.region is None:
+            return state
+        bounds = self.workspace.bounds
+        if state.region.intersection_centroid(bounds)[0] is None:
+            raise InputError(f"{state.name}.region: lies outside workspace.bounds (they share no interior)",
+                             key=f"{state.name}.region")
+        clipped = state.region.clip(bounds)
+        if clipped is state.region:
+            return state
+        out = copy.copy(state)
+        object.__setattr__(out, "region", clipped)
+        return out
+
     def _horizon(self, T, T_bounds):
         if (T is None) == (T_bounds is None):
             raise InputError("horizon: give T (fixed) or T_bounds (free, with cost = 'time'), not both or neither",
@@ -534,10 +557,6 @@ class Mission(_Frozen):
                                  f"2 robot_radius = {2 * r:g}", key="robots")
         if self.target.mu is not None and self.workspace.bounds.signed_clearance(self.target.mu[None])[0] < 0:
             raise InputError(f"target.mu: {self.target.mu.tolist()} lies outside workspace.bounds", key="target.mu")
-        for state in (self.target, *self.waypoints):
-            if state.region is not None and state.region.intersection_centroid(self.workspace.bounds)[0] is None:
-                raise InputError(f"{state.name}.region: lies outside workspace.bounds (they share no interior)",
-                                 key=f"{state.name}.region")
         for wp in self.waypoints:
             if wp.mu is not None and self.workspace.bounds.signed_clearance(wp.mu[None])[0] < 0:
                 raise InputError(f"{wp.name}.mu: {wp.mu.tolist()} lies outside workspace.bounds", key=f"{wp.name}.mu")

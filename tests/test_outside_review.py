@@ -1,8 +1,10 @@
-"""verify's local-optimum check on missions written by an outside review (not shipped): nine
-robots between wall slabs, where the formation turns through the gaps and its closest pairs dip
-between knots. Their plans are local optima; a re-solve from them without a box around the plan
-reached other local optima (maps rotated by up to 0.65), 3.9e-4 and 6.8e-4 cheaper, and the
-check called the plans none, so `groupplan plan` exited 1 on feasible missions."""
+"""Missions and inputs from an outside review (none of them shipped), each a defect it found.
+
+verify's local-optimum check: nine robots between wall slabs, where the formation turns through
+the gaps and its closest pairs dip between knots. Their plans are local optima; a re-solve from
+them without a box around the plan reached other local optima (maps rotated by up to 0.65),
+3.9e-4 and 6.8e-4 cheaper, and the check called the plans none, so `groupplan plan` exited 1 on
+feasible missions. A target region reaching far past the bounds was refused as infeasible."""
 
 import copy
 import tomllib
@@ -98,3 +100,21 @@ def test_a_local_solve_keeps_every_variable_in_its_box():
     assert local.energy < moved.energy
     free = ocp.solve(warm_start=moved, schedule=list(plan.cells))
     assert np.abs(free.mu[1:] - mu[1:]).max() > 2 * LOCAL_RADIUS
+
+
+@pytest.mark.parametrize("far", [20.0, 1e4, 1e9])
+def test_a_target_region_reaching_past_the_bounds_plans_as_its_part_inside(far):
+    """A target region from x = 6 to x = far (4 m tall) in bounds 15 m wide: the bounds hold the
+    group anyway, so the mission is the region cut at x = 12. It was refused as infeasible at
+    1e4 (the warm start aimed at the region's centre, 5 km away) and hit IPOPT's iteration limit
+    at 1e9; now every one plans the same as the region cut at the bounds (the same program: the
+    same energy to the last digit), its inscribed radius (the target's tolerance) the cut one's."""
+    region = [[6.0, 0.0], [far, 0.0], [far, 4.0], [6.0, 4.0]]
+    q0 = [[0.0, 0.0], [1.0, 0.0], [0.5, 0.9], [0.2, 1.5]]
+    ws = gp.Workspace(bounds=[[-3.0, 12.0], [-3.0, 6.0]])
+    mission = gp.Mission(q0, gp.Target(region=region), 10.0, ws, robot_radius=0.1)
+    cut = gp.Mission(q0, gp.Target(region=[[6.0, 0.0], [12.0, 0.0], [12.0, 4.0], [6.0, 4.0]]), 10.0, ws,
+                     robot_radius=0.1)
+    assert np.allclose(sorted(map(tuple, mission.target.region.vertices)), sorted(map(tuple, cut.target.region.vertices)))
+    plan, reference = gp.plan(mission), gp.plan(cut)
+    assert plan.energy == reference.energy
