@@ -28,6 +28,7 @@ import numpy as np
 
 from . import __version__
 from .errors import GroupPlanError, InputError, SavedResultError, SimulationError, SolverError
+from .mission import MAX_INTERVALS
 
 EXIT_OK, EXIT_BROKEN, EXIT_INPUT, EXIT_NO_PLAN, EXIT_INTERNAL = 0, 1, 2, 3, 4
 #: Above this many robots, trajectories are written as NPZ instead of CSV.
@@ -299,6 +300,8 @@ def cmd_plan(args, rep):
     from .results import prepare_folder, write_plan
 
     mission = load_problem(args.problem)
+    if args.intervals is not None:  # every check below (the tracking period's too) sees this K
+        mission = mission.replace(solver=mission.solver.replace(intervals=args.intervals))
     if not args.no_track:
         _check_tracking_args(args, mission)
     else:
@@ -562,6 +565,27 @@ def _tracking_options(p):
     g.add_argument("--seed", type=int, help="seed of the noise (default 0, with --noise)")
 
 
+def _folder(text):
+    """An output folder's name: not empty (an empty --out wrote into the working directory)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty folder name; give a folder, e.g. --out out")
+    return text
+
+
+def _whole(low, high):
+    """A whole number in [low, high], ASCII digits only (int() also reads other scripts' digits)."""
+    def parse(text):
+        t = text.strip()
+        digits = t[1:] if t[:1] in "+-" else t
+        if not (digits.isascii() and digits.isdigit()):
+            raise argparse.ArgumentTypeError(f"must be a whole number; got {text!r}")
+        value = int(t)
+        if not low <= value <= high:
+            raise argparse.ArgumentTypeError(f"must be in [{low}, {high}]; got {value}")
+        return value
+    return parse
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An argument parser whose usage errors are one line (what was wrong, where to look) and
     exit 2, like every other refused input; ``--help`` still prints the full usage."""
@@ -580,8 +604,9 @@ def build_parser():
 
     p = sub.add_parser("plan", parents=[common], help="plan a mission, track it, verify, write everything")
     p.add_argument("problem", help="problem file (TOML)")
-    p.add_argument("--out", required=True, help="output folder (groupplan's own files from an earlier run are removed)")
-    p.add_argument("--intervals", type=int, help="number of intervals K (default: the problem's)")
+    p.add_argument("--out", required=True, type=_folder,
+                   help="output folder (groupplan's own files from an earlier run are removed)")
+    p.add_argument("--intervals", type=_whole(1, MAX_INTERVALS), help="number of intervals K (default: the problem's)")
     p.add_argument("--no-track", action="store_true", help="stop after planning")
     p.add_argument("--no-verify", action="store_true", help="skip the verification")
     p.add_argument("--no-full-state", action="store_true", help="skip the full-state optimum comparison")
@@ -604,7 +629,7 @@ def build_parser():
     p.add_argument("--estimator-gain", dest="estimator_gain", type=float, default=1.0, metavar="G",
                    help="with --replan: the robots average the broadcast group state with this gain in (0, 1] "
                         "(default 1: each broadcast as received; 0.05 averages broadcast noise)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, type=_folder)
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-animation", action="store_true")
     _tracking_options(p)
@@ -626,7 +651,7 @@ def build_parser():
     p.add_argument("plan_dir", help="a folder (or plan.json) written by 'groupplan plan'")
     p.add_argument("--format", choices=["crazyswarm", "csv", "npz"], default="crazyswarm",
                    help="Crazyswarm polynomial CSVs (one per robot), or the knots as one CSV / NPZ")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, type=_folder, help="output folder")
     p.add_argument("--robots", help="robot indices, e.g. 0,3,5-9 (default: all)")
     p.add_argument("--z", type=float, help="constant altitude [m] (crazyswarm; default 1)")
     p.add_argument("--yaw", type=float, help="constant yaw [rad] (crazyswarm; default 0)")

@@ -118,3 +118,27 @@ def test_a_target_region_reaching_past_the_bounds_plans_as_its_part_inside(far):
     assert np.allclose(sorted(map(tuple, mission.target.region.vertices)), sorted(map(tuple, cut.target.region.vertices)))
     plan, reference = gp.plan(mission), gp.plan(cut)
     assert plan.energy == reference.energy
+
+
+def _cli(*args, cwd):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "groupplan", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+@pytest.mark.parametrize("flags, said", [
+    (["--out", ""], "argument --out: an empty folder name"),
+    (["--out", "   "], "argument --out: an empty folder name"),
+    (["--out", "fresh", "--intervals", "0"], "argument --intervals: must be in [1, 1000]; got 0"),
+    (["--out", "fresh", "--intervals", "\u0665"], "argument --intervals: must be a whole number"),
+])
+def test_a_bad_out_or_intervals_writes_nothing(tmp_path, flags, said):
+    """`--out ""` planned into the working directory (and would have removed an earlier run's
+    files there); `--intervals 0` was refused only after the output folder had been made. Now
+    both are usage errors: one line, exit 2, and the folder is as it was (empty)."""
+    res = _cli("plan", gp.missions.path("paper_tunnel"), "--no-track", *flags, cwd=tmp_path)
+    assert res.returncode == 2
+    assert said in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
