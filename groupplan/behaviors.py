@@ -17,6 +17,17 @@ from .errors import InputError
 __all__ = ["Gains", "Stabilize", "Track", "FunctionReference", "PiecewiseConstantField"]
 
 
+def _floats(value, name, expected):
+    """``value`` as a float array, or an InputError naming it (a string or an object numpy cannot
+    read as numbers raised numpy's own ValueError or TypeError)."""
+    if isinstance(value, (str, bytes)):
+        raise InputError(f"{name} must be {expected}; got {value!r}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name} must be {expected}; got {str(value)[:80]}") from exc
+
+
 class Gains:
     """Feedback gains of eq. (20)-(27): ``K = blockdiag(K_mu, diag(k_sigma))``.
 
@@ -32,7 +43,7 @@ class Gains:
 
     def __init__(self, K_mu, k_sigma, *, d=2, abstraction="covariance"):
         ab = as_abstraction(abstraction, d)
-        K = np.asarray(K_mu, dtype=float)
+        K = _floats(K_mu, "K_mu", f"a finite positive number or a finite ({d}, {d}) matrix")
         if K.ndim == 0:
             K = float(K) * np.eye(d)
         if K.shape != (d, d) or not np.isfinite(K).all():
@@ -47,7 +58,7 @@ class Gains:
             raise InputError(f"K_mu must have magnitude <= {MAX_GAIN:g} (as a mission file's gains); got "
                              f"eigenvalues up to {lam[-1]:g}")
         m = ab.size - d
-        ks = np.asarray(k_sigma, dtype=float)
+        ks = _floats(k_sigma, "k_sigma", f"a positive number <= {MAX_GAIN:g} or {m} of them")
         ks = np.full(m, float(ks)) if ks.ndim == 0 else ks
         if ks.shape != (m,) or not (np.isfinite(ks).all() and (ks > 0).all() and (ks <= MAX_GAIN).all()):
             raise InputError(f"k_sigma must be a positive number <= {MAX_GAIN:g} or {m} of them; got "

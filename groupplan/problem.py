@@ -84,6 +84,9 @@ def load_problem(path: "str | os.PathLike") -> Mission:
     ProblemFileError
         One error naming the file, the key and what is wrong.
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ProblemFileError(f"load_problem needs the problem file's path (str or os.PathLike); got "
+                               f"{type(path).__name__}")
     path = pathlib.Path(path)
     text = _read_text(path)
     if not text.strip():

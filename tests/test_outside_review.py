@@ -142,3 +142,30 @@ def test_a_bad_out_or_intervals_writes_nothing(tmp_path, flags, said):
     assert res.returncode == 2
     assert said in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args, said", [
+    (("a", 2), "K_mu must be a finite positive number or a finite (2, 2) matrix; got 'a'"),
+    ((1.0, "b"), "k_sigma must be a positive number"),
+    (([[1, 0], [0, 1]], [1, "x"]), "k_sigma must be a positive number"),
+    ((float("nan"), 2), "K_mu must be a finite positive number"),
+])
+def test_gains_that_are_not_numbers_are_named(args, said):
+    """gp.Gains("a", 2) raised numpy's ValueError ("could not convert string to float"), and a
+    NaN gain printed a numpy RuntimeWarning before the InputError: now one InputError naming
+    the gain and what it must be, and no warning (warnings are errors here)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(gp.InputError) as info:
+            gp.Gains(*args)
+    assert said in str(info.value)
+
+
+@pytest.mark.parametrize("path", [None, 5, 2.5])
+def test_load_problem_of_no_path_is_named(path):
+    """gp.load_problem(None) and (5) raised pathlib's TypeError."""
+    with pytest.raises(gp.ProblemFileError, match=rf"load_problem needs the problem file's path \(str or "
+                                                  rf"os.PathLike\); got {type(path).__name__}"):
+        gp.load_problem(path)
