@@ -169,3 +169,13 @@ def test_load_problem_of_no_path_is_named(path):
     with pytest.raises(gp.ProblemFileError, match=rf"load_problem needs the problem file's path \(str or "
                                                   rf"os.PathLike\); got {type(path).__name__}"):
         gp.load_problem(path)
+
+
+@pytest.mark.parametrize("option", ["max_cpu_time", "max_wall_time"])
+def test_a_time_limit_is_named_as_the_limit_that_stopped_ipopt(option):
+    """With solver.ipopt.max_cpu_time = 1e-9 the error said "raise solver.max_iter (now 3000)"
+    after 0 iterations: it now names the time limit that stopped IPOPT and its value."""
+    mission = gp.missions.load("paper_tunnel")
+    mission = mission.replace(solver=mission.solver.replace(ipopt={option: 1e-9}))
+    with pytest.raises(gp.IterationLimitError, match=rf"raise solver\.ipopt\.{option} \(now 1e-09 s\)"):
+        gp.plan(mission)

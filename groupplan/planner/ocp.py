@@ -960,9 +960,13 @@ class GroupOCP:
         if plan.status == "iteration_limit":
             where = (f"; at the last iterate the {worst[0]} constraint is off by {-worst[1]['min']:.4g} at "
                      f"{worst[1]['where']}") if worst and worst[1]["min"] < 0 else ""
+            option = {"Maximum_CpuTime_Exceeded": "max_cpu_time", "Maximum_WallTime_Exceeded": "max_wall_time"}.get(
+                plan.ipopt_status)
+            advice = (f"raise solver.max_iter (now {self.mission.solver.max_iter})" if option is None else
+                      f"raise solver.ipopt.{option} (now {self.mission.solver.ipopt.get(option)!r} s)")
             return IterationLimitError(
                 f"planning stopped at IPOPT's limit ({plan.ipopt_status}) after {plan.iterations} iterations, before "
-                f"converging{where}: raise solver.max_iter (now {self.mission.solver.max_iter})")
+                f"converging{where}: {advice}")
         if "failure" in plan.info:  # IPOPT converged, but a check of what the program holds in part did not
             advice = ("try more solver.intervals" if plan.info["failure"].startswith("separation") else
                       f"the {ROUNDS} rounds of swapping rows in did not settle (a report is welcome)")
