@@ -179,3 +179,26 @@ def test_a_time_limit_is_named_as_the_limit_that_stopped_ipopt(option):
     mission = mission.replace(solver=mission.solver.replace(ipopt={option: 1e-9}))
     with pytest.raises(gp.IterationLimitError, match=rf"raise solver\.ipopt\.{option} \(now 1e-09 s\)"):
         gp.plan(mission)
+
+
+def test_a_saved_plan_with_another_robot_count_names_the_count(tmp_path):
+    """A saved plan.json of 4 robots with n_robots edited to 5 was refused as "energy: ... does
+    not match the planned motion's exact energy": the count is what is wrong, and the energy (of
+    the motion for 4 robots, exactly 4/5 of the one for 5) says so even without the mission."""
+    import json
+
+    from groupplan.results import read_plan, write_plan
+
+    mission = gp.Mission([[0.0, 0.0], [1.0, 0.0], [0.5, 0.9], [0.2, 1.5]], gp.Target(mu=[6.0, 1.0], Sigma=np.eye(2) * 0.2),
+                         10.0, gp.Workspace(bounds=[[-3.0, 12.0], [-3.0, 6.0]]), robot_radius=0.1)
+    plan = gp.plan(mission)
+    write_plan(plan, mission, tmp_path)
+    data = json.loads((tmp_path / "plan.json").read_text())
+    data["n_robots"] = 5
+    (tmp_path / "plan.json").write_text(json.dumps(data))
+    with pytest.raises(gp.SavedResultError, match=r"n_robots: 5 robots, but its mission has 4"):
+        read_plan(tmp_path)
+    del data["mission"]
+    (tmp_path / "plan.json").write_text(json.dumps(data))
+    with pytest.raises(gp.SavedResultError, match=r"n_robots: 5 does not match the plan's energy .* for 4 robots"):
+        read_plan(tmp_path)

@@ -386,7 +386,14 @@ class Plan:
             bad("cells", f"must have {K} entries; got {cells.shape}")
         if abs(float(data["T"]) - times[-1]) > 1e-9 * times[-1]:
             bad("T", f"{data['T']} does not match the last knot time {times[-1]}")
-        energy = exact_energy(times, mu, Phi, Sigma0, int(data["n_robots"]))
+        n = int(data["n_robots"])
+        if q0 is not None and np.shape(q0)[0] != n:
+            bad("n_robots", f"{n} robots, but its mission has {np.shape(q0)[0]} (q0; an edited file?)")
+        energy = exact_energy(times, mu, Phi, Sigma0, n)
+        robots = float(data["energy"]) / max(energy / n, 1e-300)  # the robots the saved energy is of
+        if round(robots) >= 1 and round(robots) != n and math.isclose(robots, round(robots), rel_tol=1e-6):
+            bad("n_robots", f"{n} does not match the plan's energy {data['energy']}, which is the planned motion's "
+                            f"for {round(robots)} robots (an edited file?)")
         if not math.isclose(energy, float(data["energy"]), rel_tol=1e-6, abs_tol=1e-9):
             bad("energy", f"{data['energy']} does not match the planned motion's exact energy {energy:.9g}")
         iterations = data.get("iterations", 0)
