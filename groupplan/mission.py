@@ -15,6 +15,7 @@ speeds).
 """
 
 import copy
+import math
 
 import numpy as np
 
@@ -551,6 +552,14 @@ class Mission(_Frozen):
                              f"{np.round(q0[i], 6).tolist()} (radius {r:g}) is {-clearance[i]:.4g} outside the "
                              f"corridor/bounds or inside an obstacle", key="robots")
         if r > 0:
+            # discs that do not overlap cover at most the box that holds them (their centres'
+            # bounding box grown by r): more robots than that is refused in O(N), before the k-d
+            # tree (10^7 robots in a 2 m box took 78 s to be refused by it)
+            w, h = np.ptp(q0, axis=0) + 2 * r
+            if q0.shape[0] * math.pi * r**2 > w * h:
+                raise InputError(f"robots: {q0.shape[0]:,} robots of radius {r:g} must overlap: their discs cover "
+                                 f"{q0.shape[0] * math.pi * r**2:.4g}, more than the {w * h:.4g} of the box that holds "
+                                 f"them (the positions' bounding box grown by robot_radius)", key="robots")
             a, b, dist = _robots_overlap(q0, r)
             if dist < 2 * r - ws.tolerance:
                 raise InputError(f"robots: robots {min(a, b)} and {max(a, b)} overlap: {dist:.4g} apart, less than "

@@ -202,3 +202,15 @@ def test_a_saved_plan_with_another_robot_count_names_the_count(tmp_path):
     (tmp_path / "plan.json").write_text(json.dumps(data))
     with pytest.raises(gp.SavedResultError, match=r"n_robots: 5 does not match the plan's energy .* for 4 robots"):
         read_plan(tmp_path)
+
+
+def test_more_robots_than_their_box_holds_are_refused_by_area():
+    """count = 10^7 robots of radius 0.1 m drawn in a 2 m box took 78 s (and 1.1 GB) to be
+    refused by the k-d tree's closest pair, silently. Discs that do not overlap cover at most
+    the box that holds them (their centres' bounding box grown by the radius): 10^5 of them here
+    cover 3142 m^2 against at most 4.84, refused before any tree is built."""
+    q = np.random.default_rng(1).uniform(0.0, 2.0, size=(100_000, 2))
+    with pytest.raises(gp.InputError, match=r"robots: 100,000 robots of radius 0.1 must overlap: their discs cover "
+                                            r"3142, more than the 4\.8\d* of the box that holds them"):
+        gp.Mission(q, gp.Target(mu=[5.0, 5.0], Sigma=np.eye(2) * 0.5), 10.0,
+                   gp.Workspace(bounds=[[-1.0, 12.0], [-1.0, 12.0]]), robot_radius=0.1)
