@@ -189,7 +189,8 @@ def _track(mission, plan, args, rep):
                 integrator=args.integrator or "rk4", progress=rep.fraction("tracking"))
     rep.say(f"tracked {mission.n_robots} robots in {time.perf_counter() - t0:.1f} s (control period "
             f"{run.simulation.control_period:g} s{', exact' if run.exact else ''}): energy {run.energy:.6g} "
-            f"({run.energy_ratio:.6f} of the plan), worst clearance {run.min_clearance:.4g}, robots ever outside "
+            f"({run.energy_ratio:.6f} of the plan), worst clearance {'' if run.min_clearance_exact else 'at least '}"
+            f"{run.min_clearance:.4g}, robots ever outside "
             f"{run.robots_outside}" + (f", closest pair {run.closest_pair:.4g}" if np.isfinite(run.closest_pair) else ""))
     return run
 

@@ -94,7 +94,9 @@ class TrackResult(KeepsPromises):
         Realised ``integral sum_i |u_i|^2 dt``, the plan's, and their ratio.
     min_clearance : float
         Smallest clearance of any robot's disc from the free space's boundary, every robot, every
-        integration step (> 0: all robots always in free space).
+        integration step (> 0: all robots always in free space). Exact up to 2 % of the
+        workspace's size; a lower bound when every robot stayed farther from every boundary
+        (``min_clearance_exact`` False: robots that far are not evaluated at every step).
     robots_outside : int
         How many robots were ever outside the free space.
     closest_pair : float
@@ -125,6 +127,7 @@ class TrackResult(KeepsPromises):
     target_error: float
     exact: bool
     promises: list = field(default_factory=list)
+    min_clearance_exact: bool = True
 
     @property
     def snapshot_t(self):
@@ -139,6 +142,7 @@ class TrackResult(KeepsPromises):
         sim = self.simulation
         return {"passed": self.passed, "energy": self.energy, "plan_energy": self.plan_energy,
                 "energy_ratio": self.energy_ratio, "min_clearance": self.min_clearance,
+                "min_clearance_exact": self.min_clearance_exact,
                 "robots_outside": self.robots_outside, "closest_pair": _num(self.closest_pair),
                 "min_margin": self.min_margin, "tracking_error": self.tracking_error,
                 "target_error": self.target_error, "exact": self.exact, "control_period": sim.control_period,
@@ -223,7 +227,8 @@ def track(mission: Mission, plan: Plan, *, control_period: float | None = None, 
     result = TrackResult(simulation=run, plan=plan, energy=run.energy_total, plan_energy=plan.energy,
                          energy_ratio=ratio, min_clearance=watch[0].worst, robots_outside=watch[0].count,
                          closest_pair=closest,
-                         min_margin=run.min_margin, tracking_error=err, target_error=target_error, exact=exact)
+                         min_margin=run.min_margin, tracking_error=err, target_error=target_error, exact=exact,
+                         min_clearance_exact=watch[0].worst_exact)
     result.promises = promises(mission, result, watch, target_detail)
     return result
 

@@ -214,3 +214,21 @@ def test_more_robots_than_their_box_holds_are_refused_by_area():
                                             r"3142, more than the 4\.8\d* of the box that holds them"):
         gp.Mission(q, gp.Target(mu=[5.0, 5.0], Sigma=np.eye(2) * 0.5), 10.0,
                    gp.Workspace(bounds=[[-1.0, 12.0], [-1.0, 12.0]]), robot_radius=0.1)
+
+
+def test_a_clearance_that_is_a_lower_bound_says_so():
+    """Three robots that stay 2.6 m or more from every wall: the free-space monitor evaluates
+    robots that far only now and then (a lower bound in between: the distance to a wall is
+    1-Lipschitz), so the run's worst clearance, 2.63, was under the true one (2.8: robot 0 at the
+    start, 3 m from the lower wall, minus its radius) and reported as if exact. Now the run says it is a lower
+    bound (and by how much it can be under: never above the truth), in its summary too; the
+    true value is recomputed here from the recorded positions (every robot, every control
+    instant) with the workspace's exact clearance."""
+    mission = gp.Mission([[0.0, 0.0], [1.0, 0.0], [0.5, 0.9]], gp.Target(mu=[10.0, 5.0], Sigma=[[0.6, 0.25], [0.25, 0.3]]),
+                         10.0, gp.Workspace(bounds=[[-3.0, 14.0], [-3.0, 9.0]]), robot_radius=0.2)
+    run = gp.track(mission, gp.plan(mission))
+    q = run.simulation.positions  # (instants, robots, 2): all three robots are recorded
+    assert q.shape[1] == 3
+    true = float(min(mission.workspace.clearance(p, 0.2).min() for p in q))
+    assert not run.min_clearance_exact and run.summary()["min_clearance_exact"] is False
+    assert run.min_clearance <= true and true == pytest.approx(2.8, abs=1e-9)

@@ -19,20 +19,21 @@ class Monitor:
 
     def __init__(self):
         self.worst, self.t_worst, self.where = np.inf, np.nan, ""
+        self.worst_exact = True  # False: ``worst`` is a lower bound of the true worst value
         self.values = []
 
     def moved(self, displacement):
         """Told after every integration step how far the farthest-moving robot went (a monitor
         may use it to avoid recomputing what cannot have changed)."""
 
-    def _note(self, t, value, where=""):
+    def _note(self, t, value, where="", exact=True):
         self.values.append(value)
         if value < self.worst:
-            self.worst, self.t_worst, self.where = float(value), float(t), where
+            self.worst, self.t_worst, self.where, self.worst_exact = float(value), float(t), where, bool(exact)
 
     def summary(self):
         return {"worst": self.worst, "t": self.t_worst, "count": int(self.count), "where": self.where,
-                "limit": self.limit}
+                "limit": self.limit, "exact": self.worst_exact}
 
 
 class Containment(Monitor):
@@ -108,6 +109,7 @@ class Clearance(Monitor):
         self._since += float(displacement)
 
     def __call__(self, t, q, ids):
+        exact = True
         if ids is not None or self._near is None or self._n != q.shape[0] or self._since >= 0.5 * self.band:
             c = self.workspace.clearance(q, self.radius)  # every robot, exactly
             at = int(np.argmin(c))
@@ -127,15 +129,15 @@ class Clearance(Monitor):
             worst = float(c[k]) if c.size else np.inf
             at = int(self._near[k]) if c.size else -1
             if self._rest - self._since < worst:  # a lower bound (> band) for the robots not near
-                worst, at = self._rest - self._since, self._rest_at
+                worst, at, exact = self._rest - self._since, self._rest_at, False
             bad = self._near[c < self.limit]
         if bad.size:
             self.outside[ids[bad] if ids is not None else bad] = True
         where = f"robot {int(ids[at]) if ids is not None else at} at {np.round(q[at], 4).tolist()}"
         cut = self._between(q, ids, c, evaluated)
         if cut is not None and cut[0] < worst:
-            worst, where = cut
-        self._note(t, worst, where)
+            (worst, where), exact = cut, True
+        self._note(t, worst, where, exact)
         return worst
 
     def _between(self, q, ids, c, evaluated):
