@@ -688,32 +688,38 @@ def main(argv=None):
             # mission asks for it, comes through Python's stdout) goes to stderr
             with contextlib.redirect_stdout(sys.stderr):
                 return args.run(args, rep)
+    wants_json = argv[:1] != ["bench"] and getattr(args, "json", False)
+
+    def fail(code, line, exc):
+        """The one line on stderr; with --json also the error as JSON on stdout (a caller that
+        reads stdout learns why there is no summary)."""
+        print(f"groupplan: {line}", file=sys.stderr)
+        if wants_json:
+            print(_json({"error": {"exit_code": code, "kind": type(exc).__name__, "message": line}}))
+        return code
+
     try:
         with warnings.catch_warnings():  # a warning is one line too, without Python's file and source line
             warnings.showwarning = _one_line_warning
             return run()
-    except _Broken as exc:
+    except _Broken as exc:  # the summary (with --json) is out already
         print(f"groupplan: {exc}", file=sys.stderr)
         return EXIT_BROKEN
     except (SolverError, SimulationError, np.linalg.LinAlgError) as exc:
-        print(f"groupplan: no plan: {exc}" if isinstance(exc, SolverError) else f"groupplan: {exc}", file=sys.stderr)
-        return EXIT_NO_PLAN if isinstance(exc, SolverError) else EXIT_BROKEN
+        if isinstance(exc, SolverError):
+            return fail(EXIT_NO_PLAN, f"no plan: {exc}", exc)
+        return fail(EXIT_BROKEN, str(exc), exc)
     except GroupPlanError as exc:  # bad input is named as such (InputError); any other ValueError is a bug
-        print(f"groupplan: {exc}", file=sys.stderr)
-        return EXIT_INPUT
+        return fail(EXIT_INPUT, str(exc), exc)
     except OSError as exc:
-        print(f"groupplan: {exc.filename}: {exc.strerror or exc}" if exc.filename else f"groupplan: {exc}",
-              file=sys.stderr)
-        return EXIT_INPUT
-    except KeyboardInterrupt:
-        print("groupplan: interrupted (no partial result file was left under its final name)", file=sys.stderr)
-        return 130
+        return fail(EXIT_INPUT, f"{exc.filename}: {exc.strerror or exc}" if exc.filename else str(exc), exc)
+    except KeyboardInterrupt as exc:
+        return fail(130, "interrupted (no partial result file was left under its final name)", exc)
     except Exception as exc:  # noqa: BLE001 - a bug: one line, its own code, the traceback on request
         if os.environ.get("GROUPPLAN_DEBUG"):
             raise
-        print(f"groupplan: internal error: {type(exc).__name__}: {exc} (set GROUPPLAN_DEBUG=1 for the traceback, "
-              f"and please report it)", file=sys.stderr)
-        return EXIT_INTERNAL
+        return fail(EXIT_INTERNAL, f"internal error: {type(exc).__name__}: {exc} (set GROUPPLAN_DEBUG=1 for the "
+                                   f"traceback, and please report it)", exc)
 
 
 if __name__ == "__main__":

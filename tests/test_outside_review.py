@@ -232,3 +232,20 @@ def test_a_clearance_that_is_a_lower_bound_says_so():
     true = float(min(mission.workspace.clearance(p, 0.2).min() for p in q))
     assert not run.min_clearance_exact and run.summary()["min_clearance_exact"] is False
     assert run.min_clearance <= true and true == pytest.approx(2.8, abs=1e-9)
+
+
+def test_json_output_says_why_there_is_no_summary(tmp_path):
+    """With --json a failed run wrote nothing to stdout (only the stderr line), so a caller that
+    parses stdout could not tell a refused mission from a crash. Now stdout holds the error as
+    JSON: its exit code, the error's kind and the same message as the stderr line."""
+    import json
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(gp.missions.path("paper_tunnel").read_text().replace("T = ", "T = -"))
+    res = _cli("plan", bad, "--out", tmp_path / "o", "--json", cwd=tmp_path)
+    assert res.returncode == 2
+    error = json.loads(res.stdout)["error"]
+    assert error["exit_code"] == 2 and error["kind"] == "ProblemFileError"
+    assert res.stderr.strip() == f"groupplan: {error['message']}"
+    missing = _cli("verify", tmp_path / "none.toml", "--json", cwd=tmp_path)
+    assert missing.returncode == 2 and json.loads(missing.stdout)["error"]["exit_code"] == 2
