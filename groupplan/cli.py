@@ -457,8 +457,8 @@ def cmd_show(args, rep):
             raise InputError(f"{out}: not a run of {args.problem}: {reason}")
     if mission is None:
         raise InputError(f"{out}/plan.json holds no mission; give --problem")
-    if "run.npz" not in summary["files"]:
-        raise InputError(f"{out}: no tracked run (plan without --no-track, or run 'groupplan track', first)")
+    if "run.npz" not in summary["files"]:  # planned with --no-track: the planned motion (no GIF either way)
+        return _show_plan(plan, mission, out)
     sim = SimulationResult.from_npz(out / "run.npz")
     if sim.n_robots != mission.n_robots or sim.robot_ids.size and sim.robot_ids.max() >= mission.n_robots:
         raise SavedResultError(f"{out / 'run.npz'}: a run of {sim.n_robots} robots (ids up to "
@@ -467,6 +467,18 @@ def cmd_show(args, rep):
     passed = summary.get("track", {}).get("passed", True)
     files = write_figures(sim, plan, mission, out, animation=not args.no_animation, passed=passed)
     print(f"figures written to {out}/: {', '.join(files)}")
+    return EXIT_OK
+
+
+def _show_plan(plan, mission, out):
+    """A folder with a plan and no tracked run (``plan --no-track``): the planned motion, plan.png."""
+    from . import plot
+    from .results import write_atomic
+
+    fig = plot.plan_figure(plan, mission.q0, workspace=mission.workspace, target=mission.target,
+                           title=f"{mission.name}: planned motion (not tracked)")
+    write_atomic(out / "plan.png", lambda fh: fig.savefig(fh, format="png", dpi=120))
+    print(f"figures written to {out}/: plan.png (the planned motion; no tracked run in the folder)")
     return EXIT_OK
 
 

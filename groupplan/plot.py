@@ -7,7 +7,7 @@ window, and each function returns the figure it made. Lengths in metres, times i
 import numpy as np
 
 __all__ = ["enclosure_outline", "draw_enclosure", "draw_polygons", "draw_discs", "draw_workspace",
-           "snapshot_figure", "group_state_figure", "animation"]
+           "snapshot_figure", "plan_figure", "group_state_figure", "animation"]
 
 
 def enclosure_outline(mu, S, rho, abstraction, num=180):
@@ -113,6 +113,48 @@ def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells
     ax.legend(loc="best", fontsize=8)
     if title:
         ax.set_title(title)
+    return fig
+
+
+def plan_figure(plan, q0, *, count=8, workspace=None, target=None, title=None, figsize=(8, 6.5)):
+    """The planned motion alone (no run): every robot's planned position at ``count`` evenly
+    spaced instants (the plan's affine map of the start, exact), the robots' convex hull at each,
+    the planned mean's path, start and goal.
+
+    Parameters
+    ----------
+    plan : Plan
+    q0 : (N, 2) array_like
+        The start positions the plan moves (the mission's robots).
+    workspace : Workspace, optional
+    target : Target, optional
+        Its mean is marked as the goal.
+    """
+    from matplotlib.figure import Figure
+    from scipy.spatial import ConvexHull
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    ax = fig.add_subplot()
+    times = np.linspace(0.0, plan.T, count)
+    draw_workspace(ax, workspace, reference=plan, span=(0.0, plan.T))
+    pos = plan.robot_positions(times, q0)
+    shade = np.linspace(0.35, 1.0, count)
+    for j, t in enumerate(times):
+        p = pos[j]
+        ax.scatter(p[:, 0], p[:, 1], s=9, color=(0, 0, 0, shade[j]), zorder=3, label="planned robots" if j == 0 else None)
+        if p.shape[0] >= 3:
+            hull = p[ConvexHull(p).vertices]
+            ax.plot(*np.vstack([hull, hull[:1]]).T, color="tab:red", lw=1.0, label="their convex hull" if j == 0 else None)
+        ax.annotate(f"t = {t:.2f} s", p.mean(axis=0), textcoords="offset points", xytext=(0, 8), fontsize=7,
+                    ha="center", color="0.25")
+    ax.plot(*plan.mu[0], "s", color="tab:green", ms=7, zorder=5, label="start")
+    if target is not None and target.mu is not None:
+        ax.plot(*target.mu, "*", color="tab:orange", ms=12, zorder=5, label="goal")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title or "planned motion (not tracked)")
     return fig
 
 
