@@ -254,7 +254,8 @@ def test_a_moved_target_passes_track_but_fails_verify(planned, tmp_path):
 @pytest.mark.xdist_group("planned")  # one worker makes the planned folder (13 s), not each
 def test_a_reused_folder_holds_one_run(planned, tmp_path):
     """Planning B with --no-track into A's folder removes A's run and verification; show then
-    refuses the folder instead of drawing B's plan with A's robots."""
+    draws B's planned motion alone (plan.png), not B's plan with A's robots (it used to refuse
+    a folder without a run)."""
     out, _ = planned
     folder = tmp_path / "reused"
     shutil.copytree(out, folder)
@@ -263,7 +264,8 @@ def test_a_reused_folder_holds_one_run(planned, tmp_path):
     assert res.returncode == 0, res.stderr
     assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "plan.json", "summary.json"]
     res = run("show", folder)
-    assert res.returncode == 2 and "no tracked run" in res.stderr
+    assert res.returncode == 0 and "plan.png (the planned motion; no tracked run" in res.stdout
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "plan.json", "plan.png", "summary.json"]
     assert (folder / "notes.txt").read_text() == "mine"  # nothing but groupplan's own files is touched
 
 
