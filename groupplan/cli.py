@@ -80,6 +80,26 @@ class _Broken(Exception):
 
 
 # --------------------------------------------------------------------------- writing results
+def write_execution(result, mission, out):
+    """``track --replan``'s data: group.csv (the counted robots' group state at every control
+    instant; re-planned, so no one plan beside it) and final.csv (every robot's last position,
+    and whether it was still counted: not declared lost or stuck)."""
+    from .results import write_atomic
+
+    names = mission.abstraction.component_names()
+    rows = np.column_stack([result.t, result.g])
+    write_atomic(out / "group.csv", lambda fh: np.savetxt(
+        fh, rows, delimiter=",", fmt="%.12g", comments="",
+        header="# groupplan group.csv (track --replan): t in s, the counted robots' mean in m and spread in m^2\n"
+               + ",".join(["t", *names])))
+    table = np.column_stack([np.arange(result.q_final.shape[0]), result.q_final, result.counted.astype(int)])
+    write_atomic(out / "final.csv", lambda fh: np.savetxt(
+        fh, table, delimiter=",", fmt=["%d", "%.12g", "%.12g", "%d"], comments="",
+        header="# groupplan final.csv (track --replan): robot index, last x and y in m, 1 if still counted\n"
+               "robot,x,y,counted"))
+    return ["group.csv", "final.csv"]
+
+
 def write_run(run, plan, out):
     """group.csv, robots.csv or robots.npz, and run.npz (everything ``show`` needs)."""
     from .results import write_atomic
@@ -357,8 +377,8 @@ def cmd_execute(args, rep, mission):
     no_figures = [flag for flag, given in (("--no-figures", args.no_figures), ("--no-animation", args.no_animation))
                   if given]
     if no_figures:  # accepted and meaningless before
-        raise InputError(f"{', '.join(no_figures)}: not with --replan (it writes summary.json only: its promises, "
-                         f"detections and re-plans)")
+        raise InputError(f"{', '.join(no_figures)}: not with --replan (it draws no figures: it writes group.csv, "
+                         f"final.csv and summary.json, with its promises, detections and re-plans)")
     _check_tracking_args(args, mission)
     detection = Detection(periods=args.detect_periods)
     check_timing(mission, control_period=args.control_period, replan_every=args.replan, detection=detection,
@@ -383,7 +403,7 @@ def cmd_execute(args, rep, mission):
                                                      "detections": [list(d) for d in result.detections],
                                                      "replans": result.replans,
                                                      "promises": {p.name: p.to_dict() for p in result.promises}},
-               "files": []}
+               "files": write_execution(result, mission, out)}
     write_summary(out, summary)
     if args.json:
         print(_json(summary), file=args.json_stream)

@@ -26,7 +26,7 @@ __all__ = ["RESULT_FILES", "prepare_folder", "write_atomic", "write_json", "writ
 
 #: The files groupplan writes into an output folder (and removes from a reused one).
 RESULT_FILES = ("plan.json", "group.csv", "robots.csv", "robots.npz", "run.npz", "snapshots.png", "group_state.png",
-                "animation.gif", "plan.png", "verify.json", "summary.json")
+                "animation.gif", "plan.png", "final.csv", "verify.json", "summary.json")
 #: The files a folder's results are read from (figures can be drawn again by 'groupplan show').
 DATA_FILES = ("plan.json", "group.csv", "robots.csv", "robots.npz", "run.npz", "verify.json")
 SUMMARY_FORMAT = "groupplan.summary/2"
