@@ -42,7 +42,7 @@ from .errors import GroupPlanError, InputError
 from .geometry import Workspace
 from .mission import Mission
 from .simulate import Faults
-from .simulate.monitors import Degeneracy, diameter
+from .simulate.monitors import Degeneracy, diameter, pairs_between, segments_outside
 from .planner import plan as plan_mission
 from .tracking import (TARGET_TOLERANCE, KeepsPromises, Promise, divides, dividing_period, state_error,
                        waypoint_promise)
@@ -223,6 +223,7 @@ class _Run:
         self.energy = 0.0
         self.worst_clear, self.clear_where = np.inf, ""
         self.worst_pair, self.pair_where = np.inf, ""
+        self.last = None  # the last instant's positions, clearances (inf: not counted) and robots present
         self.speed2 = 0.0  # the largest squared speed any robot was commanded
         self.widest, self.widest_where = 0.0, ""
         floor = mission.constraints.min_eigenvalue
@@ -462,21 +463,30 @@ class _Run:
         return self.gains.matrix @ (self.plan(tau) - g) + self.plan.rate(tau)
 
     def _monitor(self, t):
+        """Free space, separation, grouping and lambda_min at the instant t, and free space and
+        separation on the straight way there from the last instant (each robot holds its velocity
+        over a period): a robot can cross a corner of an obstacle, or two robots pass closer,
+        between two instants."""
         ws, r = self.m.workspace, self.true_radius
         counted = ~self.declared & self.reporting
         qc = self.q[counted]
+        clear = np.full(self.q.shape[0], np.inf)
         if qc.shape[0]:
             c = ws.clearance(qc, r)
+            clear[counted] = c
             i = int(np.argmin(c))
             if c[i] < self.worst_clear:
                 self.worst_clear, self.clear_where = float(c[i]), f"robot {int(np.flatnonzero(counted)[i])} at t = {t:.4g}"
+        phys = counted | (self.frozen & self.reporting)  # the stuck ones are still there; the lost ones are not known
+        if self.last is not None:
+            self._between(t, ws, r, clear, phys)
+        self.last = (self.q.copy(), clear, phys)
         if self.flat is not None and counted.sum() >= 2:
             self.flat(t, qc, np.flatnonzero(counted))
         if self.m.constraints.grouping is not None and counted.sum() >= 2:
             wide = diameter(qc)
             if wide > self.widest:
                 self.widest, self.widest_where = wide, f"t = {t:.4g}"
-        phys = counted | (self.frozen & self.reporting)  # the stuck ones are still there; the lost ones are not known
         if phys.sum() >= 2:
             from scipy.spatial import cKDTree
 
@@ -487,6 +497,34 @@ class _Run:
                 ids = np.flatnonzero(phys)
                 self.worst_pair = float(dist[j, 1])
                 self.pair_where = f"robots {ids[j]} and {ids[idx[j, 1]]} at t = {t:.4g}"
+
+    def _between(self, t, ws, r, clear, phys):
+        """The segments from the last instant: the robots counted at both whose two clearances
+        do not rule a cut out (along a segment of length L the clearance is at least (c0 + c1 -
+        L) / 2, 1-Lipschitz) tested exactly; the pairs present at both that can come closer than
+        the separation (or than the closest pair so far), by their exact closest approach."""
+        q0, c0, phys0 = self.last
+        limit = -ws.tolerance
+        both = np.flatnonzero(np.isfinite(c0) & np.isfinite(clear))
+        step = np.linalg.norm(self.q[both] - q0[both], axis=1)
+        suspect = both[(c0[both] + clear[both] - step) / 2 < limit]
+        if suspect.size:
+            cut = segments_outside(ws, q0[suspect], self.q[suspect], r, limit)
+            if cut is not None and cut[1] < self.worst_clear:
+                self.worst_clear = cut[1]
+                self.clear_where = (f"robot {int(suspect[cut[2]])} at {np.round(cut[3], 4).tolist()} between "
+                                    f"t = {t - self.Tc:.4g} and {t:.4g}")
+        moving = np.flatnonzero(phys & phys0)
+        if moving.size >= 2:
+            sep = self.m.constraints.separation
+            reach = min(self.worst_pair, sep if sep is not None else np.inf)
+            if np.isfinite(reach):
+                close = pairs_between(q0[moving], self.q[moving], reach)
+                if close is not None and close[0] < self.worst_pair:
+                    d, i, j, s = close
+                    self.worst_pair = d
+                    self.pair_where = (f"robots {moving[min(i, j)]} and {moving[max(i, j)]} at t = "
+                                       f"{t - (1 - s) * self.Tc:.4g} (between two instants)")
 
     def period(self, k):
         t = k * self.Tc

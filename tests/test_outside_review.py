@@ -14,6 +14,7 @@ import pytest
 
 import groupplan as gp
 from groupplan.planner.result import exact_energy
+from groupplan.simulate import monitors
 from groupplan.problem import mission_from_document
 from groupplan.verify import LOCAL_OPTIMUM_TOLERANCE, LOCAL_RADIUS, check_local_optimum
 
@@ -249,3 +250,86 @@ def test_json_output_says_why_there_is_no_summary(tmp_path):
     assert res.stderr.strip() == f"groupplan: {error['message']}"
     missing = _cli("verify", tmp_path / "none.toml", "--json", cwd=tmp_path)
     assert missing.returncode == 2 and json.loads(missing.stdout)["error"]["exit_code"] == 2
+
+
+M1_DISC = """
+name = "m1_disc"
+abstraction = "covariance"
+robot_radius = 0.1
+[robots]
+grid = { origin = [0.0, 0.0], shape = [4, 3], spacing = 0.6 }
+[horizon]
+T = 3.0
+[target]
+mu = [10.0, 1.0]
+Sigma = [[0.5, 0.1], [0.1, 0.4]]
+[workspace]
+bounds = [[-2.0, 13.0], [-4.0, 6.0]]
+discs = [ { center = [5.0, 0.8], radius = 1.0 } ]
+[constraints]
+separation = 0.25
+max_speed = 6.0
+[solver]
+intervals = 20
+"""
+
+
+@pytest.mark.slow  # a closed loop with re-planning: about 4 s
+def test_execute_sees_a_robot_cross_an_obstacle_between_two_instants():
+    """gp.execute (track --replan) checked the free space at the control instants only: with a
+    0.15 s period and broadcast noise, robot 8 of this mission cuts the disc's edge between
+    t = 1.8 and 1.95 s, 9.8 mm deep, and the run passed ("every promise kept", worst clearance
+    +1.0 cm at the instants). Each robot holds its velocity over a period, so its way is a
+    segment, tested exactly: now the free-space promise breaks there. The depth is checked
+    independently: the exact distance from every robot's segment to the disc (a closed form:
+    the nearest point of a segment to the centre), over the positions recorded at every instant."""
+    import math
+
+    from groupplan import execution
+
+    mission = mission_from_document(tomllib.loads(M1_DISC))
+    seen = []
+    monitor = execution._Run._monitor
+
+    def spy(run, t):
+        seen.append((t, run.q.copy(), (~run.declared & run.reporting).copy()))
+        return monitor(run, t)
+
+    execution._Run._monitor = spy
+    try:
+        result = gp.execute(mission, replan_every=3.0, control_period=0.15, buffer=0.03, deadline=math.inf,
+                            faults=gp.Faults(broadcast_noise=0.0015, seed=0))
+    finally:
+        execution._Run._monitor = monitor
+    centre, reach = np.array([5.0, 0.8]), 1.0 + 0.1
+    worst = np.inf
+    for (t0, a, k0), (t1, b, k1) in zip(seen, seen[1:]):
+        if t1 > t0:
+            e = b - a
+            s = np.clip(np.einsum("ij,ij->i", centre - a, e) / np.einsum("ij,ij->i", e, e), 0, 1)
+            d = np.linalg.norm(a + s[:, None] * e - centre, axis=1) - reach
+            worst = min(worst, float(d[k0 & k1].min()))
+    assert worst == pytest.approx(-0.0098, abs=5e-4)
+    free = next(p for p in result.promises if p.name == "free space")
+    assert not free.kept and not result.passed
+    assert free.worst == pytest.approx(worst, abs=2e-4)  # 65 samples along the segment: within 2e-4 of the exact depth
+    assert "between t = 1.8 and 1.95" in free.detail
+
+
+def test_pairs_between_finds_the_closest_approach_of_robots_moving_straight():
+    """monitors.pairs_between (execute's separation between two instants) against brute force:
+    every pair's difference sampled at 4001 points of the step (straight motion: the closest
+    approach is within the pair's relative step / 4000 <= 0.85 / 4000 of a sample), 100 robots
+    with steps up to 0.3 m. The k-d tree's reach plus twice the longest step cannot miss a pair."""
+    rng = np.random.default_rng(5)
+    p0 = rng.uniform(0, 7, size=(100, 2))
+    p1 = p0 + rng.uniform(-0.3, 0.3, size=p0.shape)
+    d, i, j, s = monitors.pairs_between(p0, p1, 0.5)
+    t = np.linspace(0, 1, 4001)[:, None, None]
+    a, b = np.triu_indices(100, 1)
+    best = np.inf
+    for chunk in np.array_split(np.arange(a.size), 10):
+        v0, v1 = p0[a[chunk]] - p0[b[chunk]], p1[a[chunk]] - p1[b[chunk]]
+        best = min(best, float(np.linalg.norm((1 - t) * v0 + t * v1, axis=2).min()))
+    assert d <= best + 1e-12 and d == pytest.approx(best, abs=0.85 / 4000)
+    assert np.linalg.norm((1 - s) * (p0[i] - p0[j]) + s * (p1[i] - p1[j])) == pytest.approx(d, rel=1e-12)

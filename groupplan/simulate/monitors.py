@@ -7,7 +7,43 @@ bound, so that a run can say which promise broke, for how many, by how much and 
 
 import numpy as np
 
-__all__ = ["Monitor", "Containment", "Clearance", "Separation", "Grouping", "Degeneracy", "diameter"]
+__all__ = ["Monitor", "Containment", "Clearance", "Separation", "Grouping", "Degeneracy", "diameter",
+           "segments_outside", "pairs_between"]
+
+
+def segments_outside(workspace, p0, p1, radius, limit):
+    """Robots moving straight from p0 to p1 (R, 2) whose disc leaves the free space on the way
+    (:meth:`Workspace.segments_clearance`, exact). Returns ``(rows, depth, k, point)``: the rows
+    that leave it, the worst clearance sampled along their segments (65 samples; at most
+    ``2 limit``: the exact test is the verdict, the samples only say how deep), the row it belongs
+    to and where; or None when every segment stays inside."""
+    gap, obstacle = workspace.segments_clearance(p0, p1, radius)
+    rows = np.flatnonzero((gap > 0) | (obstacle < limit))
+    if not rows.size:
+        return None
+    s = np.linspace(0.0, 1.0, 65)[:, None, None]
+    pts = (1 - s) * p0[rows][None] + s * p1[rows][None]  # (65, R, 2)
+    depth = workspace.clearance(pts.reshape(-1, 2), radius).reshape(65, -1)
+    k = np.unravel_index(int(np.argmin(depth)), depth.shape)
+    return rows, min(float(depth[k]), 2 * limit), int(rows[k[1]]), pts[k[0], k[1]]
+
+
+def pairs_between(p0, p1, reach):
+    """The closest approach of any two robots moving straight from p0 to p1 (R, 2) at once
+    (their difference moves straight too, so its smallest length is a convex quadratic's
+    minimum, exact): among the pairs within ``reach`` plus the farthest two steps at p1 (no other
+    pair can come within ``reach``). Returns ``(distance, i, j, s)`` or None without such pairs."""
+    from scipy.spatial import cKDTree
+
+    from ..pairs import interval_minimum
+
+    step = float(np.linalg.norm(p1 - p0, axis=1).max()) if len(p0) else 0.0
+    pairs = cKDTree(p1).query_pairs(reach + 2 * step, output_type="ndarray")
+    if not len(pairs):
+        return None
+    m, s = interval_minimum(p0[pairs[:, 0]] - p0[pairs[:, 1]], p1[pairs[:, 0]] - p1[pairs[:, 1]])
+    k = int(np.argmin(m))
+    return float(m[k]), int(pairs[k, 0]), int(pairs[k, 1]), float(s[k])
 
 
 class Monitor:
@@ -165,17 +201,11 @@ class Clearance(Monitor):
             # seen there already)
             suspect = e[((c0 + c1 - step) / 2 < self.limit) & (c0 >= self.limit) & (c1 >= self.limit)]
             if suspect.size:
-                gap, obstacle = self.workspace.segments_clearance(self._prev[suspect], q[suspect], self.radius)
-                cut = suspect[(gap > 0) | (obstacle < self.limit)]
-                if cut.size:
-                    self.outside[cut] = True
-                    s = np.linspace(0.0, 1.0, 65)[:, None, None]
-                    pts = (1 - s) * self._prev[cut][None] + s * q[cut][None]  # (65, R, 2)
-                    depth = self.workspace.clearance(pts.reshape(-1, 2), self.radius).reshape(65, -1)
-                    k = np.unravel_index(int(np.argmin(depth)), depth.shape)
-                    # the exact test is the verdict; the sampled depth only says how deep
-                    out = (min(float(depth[k]), 2 * self.limit),
-                           f"robot {int(cut[k[1]])} at {np.round(pts[k[0], k[1]], 4).tolist()} (between two steps)")
+                cut = segments_outside(self.workspace, self._prev[suspect], q[suspect], self.radius, self.limit)
+                if cut is not None:
+                    rows, depth, k, point = cut
+                    self.outside[suspect[rows]] = True
+                    out = (depth, f"robot {int(suspect[k])} at {np.round(point, 4).tolist()} (between two steps)")
         self._prev_c[self._rows] = np.inf
         near = c < self.band
         self._rows = evaluated[near]
