@@ -333,3 +333,28 @@ def test_pairs_between_finds_the_closest_approach_of_robots_moving_straight():
         best = min(best, float(np.linalg.norm((1 - t) * v0 + t * v1, axis=2).min()))
     assert d <= best + 1e-12 and d == pytest.approx(best, abs=0.85 / 4000)
     assert np.linalg.norm((1 - s) * (p0[i] - p0[j]) + s * (p1[i] - p1[j])) == pytest.approx(d, rel=1e-12)
+
+
+def test_a_re_solve_with_a_new_horizon_keeps_the_waypoints_times():
+    """GroupOCP.solve(T=5) of a 6 s mission with a waypoint at t = 3 reached the waypoint at
+    t = 2.5 (its knot, 15 of 30, scaled with T) and called the plan optimal, 7.5 % cheaper than a
+    fresh plan of the 5 s mission (another problem). The waypoint's time is absolute: the re-solve
+    now puts it on knot 18 (3 s of 5 at 30 intervals), rebuilds, and equals a fresh plan of the
+    changed mission (the same program from its own warm start: 1e-6 relative), its waypoint met
+    at t = 3 (plan.sample, 1e-6 of the spread). A T that puts no knot at t = 3 is refused."""
+    ws = gp.Workspace(bounds=[[-2.0, 12.0], [-4.0, 4.0]])
+    q0 = np.array([[x, y] for x in (0.0, 0.6, 1.2, 1.8) for y in (-0.6, 0.0, 0.6)])
+    wp = gp.Waypoint(3.0, mu=[6.0, 0.0], Sigma=np.diag([0.4, 0.1]))
+    target = gp.Target(mu=[10.0, 0.0], Sigma=np.diag([0.3, 0.3]))
+    mission = gp.Mission(q0, target, 6.0, ws, waypoints=[wp], robot_radius=0.1, solver={"intervals": 30})
+    ocp = gp.GroupOCP(mission)
+    ocp.solve()
+    again = ocp.solve(T=5.0)
+    assert again.info["rebuilt"] and again.T == 5.0
+    fresh = gp.plan(mission.replace(T=5.0))
+    assert again.energy == pytest.approx(fresh.energy, rel=1e-6)
+    mu, S = gp.unpack(again.sample([3.0])[0], 2, "covariance")
+    assert np.allclose(mu, [6.0, 0.0], atol=1e-6) and np.allclose(S, np.diag([0.4, 0.1]), atol=1e-6)
+    with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t: must fall on a knot: a multiple of T/intervals = "
+                                            r"0\.156667; got 3"):
+        ocp.solve(T=4.7)

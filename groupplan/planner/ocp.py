@@ -156,13 +156,7 @@ class GroupOCP:
         self.mission = mission
         self.K = as_whole(mission.solver.intervals if intervals is None else intervals, "intervals", low=1,
                           high=MAX_INTERVALS)
-        self.knot_of = {}
-        for wp in mission.waypoints:
-            knot = wp.t / (mission.T) * self.K
-            if abs(knot - round(knot)) > 1e-9 * max(1.0, knot):
-                raise InputError(f"{wp.name}.t = {wp.t:g} is not a knot for intervals = {self.K}: it must be a "
-                                 f"multiple of T/intervals = {mission.T / self.K:.6g}", key=f"{wp.name}.t")
-            self.knot_of[wp.name] = int(round(knot))
+        self.knot_of = self._knots(mission)
         self.obstacles = mission.workspace.obstacles
         self.lines = ObstacleLines(self.obstacles, self.K)
         self.unit = length_unit(mission.workspace.extent, mission_spread(mission))
@@ -174,6 +168,18 @@ class GroupOCP:
         self._radius = None  # see local_solve
         self.builds = 0
         self._check_size()
+
+    def _knots(self, mission):
+        """Each waypoint's knot: its time (absolute, whatever the horizon) must be one."""
+        knot_of = {}
+        for wp in mission.waypoints:
+            knot = wp.t / (mission.T) * self.K
+            if abs(knot - round(knot)) > 1e-9 * max(1.0, knot):
+                raise InputError(f"{wp.name}.t = {wp.t:g} is not a knot for intervals = {self.K} and T = "
+                                 f"{mission.T:g}: it must be a multiple of T/intervals = {mission.T / self.K:.6g}",
+                                 key=f"{wp.name}.t")
+            knot_of[wp.name] = int(round(knot))
+        return knot_of
 
     def __repr__(self):
         return (f"GroupOCP({self.mission.name!r}, K={self.K}, built={self._compiled is not None}, "
@@ -227,6 +233,8 @@ class GroupOCP:
         self._check_solve_args(warm_start, verbose, raise_on_failure, progress)
         self._progress = progress
         mission = self._variant(start, target, T)
+        # a new T moves the waypoints' knots (their times stay); the program's key holds them
+        self.knot_of = knot_of = self._knots(mission)
         t_start = time.perf_counter()
         st = Start.of(mission, mission.q0)
         enclosure = self._enclosure(mission, st)
@@ -239,7 +247,7 @@ class GroupOCP:
             cell_of = self._given_schedule(mission, st, enclosure, schedule)
         slots = self._pair_slots(mission, st)
         key = (tuple(cell_of.tolist()), enclosure.name, enclosure.slots, slots, mission.T is None,
-               self._state_kinds(mission))
+               self._state_kinds(mission), tuple(sorted(knot_of.items())))
         rebuilt = key != self._key
         if rebuilt:
             self.enclosure = enclosure
