@@ -523,15 +523,13 @@ def _robot_list(spec, n):
 
 
 def _check_exported_plan(plan, mission):
-    """A saved plan is exported only if its own robots keep its promises: every robot's segment in
-    the free space and, with a separation, every pair apart over every interval (verify's
-    plan_free_space and plan_separation); else exit 1 naming the check, before any file is written."""
-    from .verify import check_free_space, check_separation
+    """A saved plan is exported only if its own robots keep every promise of its mission (verify's
+    plan checks: horizon, target and waypoints, free space, energy, and lambda_min, separation,
+    speed and grouping where the mission sets them); else exit 1 naming the check, before any
+    file is written."""
+    from .verify import plan_checks
 
-    checks = [check_free_space(mission, plan)]
-    if mission.constraints.separation is not None:
-        checks.append(check_separation(mission, plan))
-    for c in checks:
+    for c in plan_checks(mission, plan):
         if not c.passed:
             raise _Broken(f"the saved plan breaks its own promise, nothing exported: {c.name}: {c.detail}")
 

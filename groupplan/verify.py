@@ -302,6 +302,24 @@ LOCAL_OPTIMUM_TOLERANCE = 1e-4
 LOCAL_RADIUS = 0.05
 
 
+def plan_checks(mission, plan):
+    """Every promise of the mission checked on the plan's own robots: horizon, target and
+    waypoints, free space, energy, and the constraints the mission sets (lambda_min,
+    separation, speed, grouping)."""
+    checks = [check_horizon(mission, plan), check_target(mission, plan), check_free_space(mission, plan),
+              check_energy(mission, plan)]
+    c = mission.constraints
+    if c.min_eigenvalue is not None:
+        checks.append(check_degeneracy(mission, plan))
+    if c.separation is not None:
+        checks.append(check_separation(mission, plan))
+    if c.max_speed is not None:
+        checks.append(check_speed(mission, plan))
+    if c.grouping is not None:
+        checks.append(check_grouping(mission, plan))
+    return checks
+
+
 def check_local_optimum(mission, plan):
     """IPOPT re-solves the mission from the plan itself (same K and cells), every variable kept
     within :data:`LOCAL_RADIUS` of the plan (:meth:`GroupOCP.local_solve`): a local optimum
@@ -532,17 +550,7 @@ def verify(mission: Mission, plan: Plan, run=None, *, samples: int = 8, full_sta
     as_real(qp_tolerance, "qp_tolerance", low=0.0, low_open=True, high=1e-2)
     say = progress or (lambda msg: None)
     say("the plan against the mission")
-    checks = [check_horizon(mission, plan), check_target(mission, plan), check_free_space(mission, plan),
-              check_energy(mission, plan)]
-    c = mission.constraints
-    if c.min_eigenvalue is not None:
-        checks.append(check_degeneracy(mission, plan))
-    if c.separation is not None:
-        checks.append(check_separation(mission, plan))
-    if c.max_speed is not None:
-        checks.append(check_speed(mission, plan))
-    if c.grouping is not None:
-        checks.append(check_grouping(mission, plan))
+    checks = plan_checks(mission, plan)
     say("a re-solve from the plan")
     checks.append(check_local_optimum(mission, plan))
     configs = _configurations(mission, plan, run, samples)

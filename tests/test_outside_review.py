@@ -358,3 +358,24 @@ def test_a_re_solve_with_a_new_horizon_keeps_the_waypoints_times():
     with pytest.raises(gp.InputError, match=r"waypoints\[0\]\.t: must fall on a knot: a multiple of T/intervals = "
                                             r"0\.156667; got 3"):
         ocp.solve(T=4.7)
+
+
+@pytest.mark.parametrize("edit, check", [
+    ({"max_speed": 1.0}, "plan_speed"),
+    ({"grouping": 2.0}, "plan_grouping"),
+])
+def test_export_refuses_a_plan_that_breaks_a_promise_of_its_saved_mission(tmp_path, edit, check):
+    """export checked only the free space and the separation: a plan.json whose saved mission
+    asks for a speed limit (or a grouping bound) the plan breaks was exported, exit 0. Every plan
+    check of verify runs first now: exit 1 naming the check, and nothing is written."""
+    import json
+
+    plan_dir = tmp_path / "p"
+    res = _cli("plan", gp.missions.path("paper_tunnel"), "--out", plan_dir, "--no-track", "--quiet", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    data = json.loads((plan_dir / "plan.json").read_text())
+    data["mission"].setdefault("constraints", {}).update(edit)
+    (plan_dir / "plan.json").write_text(json.dumps(data))
+    res = _cli("export", plan_dir, "--format", "csv", "--out", tmp_path / "e", cwd=tmp_path)
+    assert res.returncode == 1 and f"nothing exported: {check}" in res.stderr
+    assert not (tmp_path / "e").exists() or list((tmp_path / "e").iterdir()) == []
