@@ -280,6 +280,12 @@ def run_steps(mission, T, default_period, control_period=None, dt=None, *, names
         raise InputError(f"{key} = {Tc:g} s must divide the plan's horizon T = {T:.9g} s (the run would end at "
                          f"{math.ceil(T / Tc - 1e-9) * Tc:.9g} s): use {dividing_period(T, Tc):.9g} s or another "
                          f"divisor", key=key)
+    for w in mission.waypoints:  # the run is judged there at a control instant, not the nearest one
+        if w.t > 0 and not divides(Tc, w.t):
+            key = names["control_period"] if control_period is not None else "tracking.control_period"
+            raise InputError(f"{key} = {Tc:g} s: {w.name} at t = {w.t:g} s is no control instant (a multiple of the "
+                             f"period), where the run is judged; use a period that divides {w.t:g} s and T = "
+                             f"{T:.9g} s", key=key)
     if dt is not None:
         step = as_positive(dt, names["dt"])
     else:

@@ -379,3 +379,20 @@ def test_export_refuses_a_plan_that_breaks_a_promise_of_its_saved_mission(tmp_pa
     res = _cli("export", plan_dir, "--format", "csv", "--out", tmp_path / "e", cwd=tmp_path)
     assert res.returncode == 1 and f"nothing exported: {check}" in res.stderr
     assert not (tmp_path / "e").exists() or list((tmp_path / "e").iterdir()) == []
+
+
+def test_a_control_period_that_misses_a_waypoint_is_refused():
+    """track judged a waypoint at the control instant nearest its time: with a 0.4 s period a
+    waypoint at t = 3 was judged at t = 2.8, and a run that met it (W2 5.6e-4 m at t = 3) was
+    reported as missing it by 0.33 m. A period whose instants miss a waypoint is now refused,
+    naming the waypoint; one that divides its time (0.5 s here) is accepted."""
+    ws = gp.Workspace(bounds=[[-2.0, 12.0], [-4.0, 4.0]])
+    q0 = np.array([[x, y] for x in (0.0, 0.6, 1.2) for y in (-0.6, 0.0, 0.6)])
+    wp = gp.Waypoint(3.0, mu=[6.0, 0.0], Sigma=np.diag([0.4, 0.1]))
+    mission = gp.Mission(q0, gp.Target(mu=[10.0, 0.0], Sigma=np.diag([0.3, 0.3])), 6.0, ws, waypoints=[wp],
+                         robot_radius=0.1, solver={"intervals": 30})
+    plan = gp.plan(mission)
+    with pytest.raises(gp.InputError, match=r"control_period = 0\.4 s: waypoints\[0\] at t = 3 s is no control "
+                                            r"instant"):
+        gp.track(mission, plan, control_period=0.4)
+    assert gp.track(mission, plan, control_period=0.5).passed
