@@ -109,6 +109,13 @@ class Run:
         as_positive(self.buffer, "Run.buffer", allow_zero=True)
         if self.replan is not None:
             as_positive(self.replan, "Run.replan")
+        else:  # they act on re-planning only: a run without it would have ignored them
+            given = [name for name, value, default in (("buffer", self.buffer, 0.0), ("detect_periods", self.detect_periods, 1),
+                                                       ("estimator_gain", self.estimator_gain, 1.0),
+                                                       ("deadline", self.deadline, None)) if value != default]
+            if given:
+                raise InputError(f"Run.{', Run.'.join(given)}: only with Run.replan (re-planning under faults); "
+                                 f"this run tracks the first plan")
         if self.deadline is not None and self.deadline != math.inf:
             as_positive(self.deadline, "Run.deadline")
         if not isinstance(self.overrides, dict) or not all(isinstance(k, str) and k for k in self.overrides):

@@ -396,3 +396,14 @@ def test_a_control_period_that_misses_a_waypoint_is_refused():
                                             r"instant"):
         gp.track(mission, plan, control_period=0.4)
     assert gp.track(mission, plan, control_period=0.5).passed
+
+
+@pytest.mark.parametrize("kwargs", [{"buffer": 0.5}, {"estimator_gain": 0.05}, {"detect_periods": 50},
+                                    {"deadline": 1.0}])
+def test_a_campaign_run_refuses_re_planning_options_without_re_planning(kwargs):
+    """gp.campaign.Run(mission, buffer=0.5) without replan gave the same row as without the
+    buffer (the options act on re-planning only) while the row recorded them; the command line
+    refuses these flags without --replan, and so does Run now."""
+    with pytest.raises(gp.InputError, match=rf"Run\.{next(iter(kwargs))}: only with Run\.replan"):
+        gp.campaign.Run("paper_tunnel", **kwargs)
+    gp.campaign.Run("paper_tunnel", replan=0.5, **kwargs)  # with re-planning they are taken
