@@ -547,6 +547,8 @@ def verify(mission: Mission, plan: Plan, run=None, *, samples: int = 8, full_sta
     if run is not None and (run.plan_energy != plan.energy or run.simulation.t[-1] < plan.T * (1 - 1e-9)):
         raise InputError("run is not a run of this plan (its planned energy or its length differ)")
     as_whole(samples, "samples", low=1, high=10_000)
+    if not isinstance(full_state, (bool, np.bool_)):  # a string such as "no" was read as true
+        raise InputError(f"full_state must be true or false; got {full_state!r}")
     as_real(qp_tolerance, "qp_tolerance", low=0.0, low_open=True, high=1e-2)
     say = progress or (lambda msg: None)
     say("the plan against the mission")

@@ -407,3 +407,25 @@ def test_a_campaign_run_refuses_re_planning_options_without_re_planning(kwargs):
     with pytest.raises(gp.InputError, match=rf"Run\.{next(iter(kwargs))}: only with Run\.replan"):
         gp.campaign.Run("paper_tunnel", **kwargs)
     gp.campaign.Run("paper_tunnel", replan=0.5, **kwargs)  # with re-planning they are taken
+
+
+def test_library_arguments_that_were_misread():
+    """simulate(monitors=[1, 2]) raised AttributeError from inside the run; verify(full_state="no")
+    read the string as true and ran the slow comparison; a progress function that raised was
+    swallowed, IPOPT stopped and a SolverError advised more intervals (CasADi printed the
+    traceback). Now an InputError each for the first two, and the caller's own error for the last,
+    after which the program solves again as before."""
+    mission = gp.missions.load("paper_tunnel")
+    with pytest.raises(gp.InputError, match=r"monitors must be a sequence of groupplan\.simulate\.monitors\.Monitor"):
+        gp.simulate(mission.q0, gp.Track(gp.plan(mission)), 0.1, monitors=[1, 2])
+    ocp = gp.GroupOCP(mission)
+    plan = ocp.solve()
+    with pytest.raises(gp.InputError, match=r"full_state must be true or false; got 'no'"):
+        gp.verify(mission, plan, full_state="no")
+
+    def progress(i, objective):
+        raise KeyError("the caller's own")
+
+    with pytest.raises(KeyError, match="the caller's own"):
+        ocp.solve(progress=progress)
+    assert ocp.solve().energy == pytest.approx(plan.energy, rel=1e-9)

@@ -224,7 +224,7 @@ def _progress_class():
         def __init__(self, unit):
             ca.Callback.__init__(self)
             self.unit = unit
-            self.report, self.count = None, 0
+            self.report, self.count, self.error = None, 0, None
             self.construct("groupplan_progress", {})
 
         def get_n_in(self):
@@ -248,7 +248,11 @@ def _progress_class():
         def eval(self, arg):
             self.count += 1
             if self.report is not None:
-                self.report(self.count, float(arg[ca.nlpsol_out().index("f")]) * self.unit)
+                try:
+                    self.report(self.count, float(arg[ca.nlpsol_out().index("f")]) * self.unit)
+                except Exception as exc:  # noqa: BLE001 - the caller's: kept, IPOPT stopped, raised after
+                    self.error = exc
+                    return [1]  # a non-zero return asks IPOPT to stop
             return [0]
 
     return Progress
@@ -315,7 +319,7 @@ class Compiled:
         With ``cold`` the solver of the ``cold_options`` (if compiled with them) solves. ``box``:
         ``(lbx, ubx)`` for this solve instead of the program's own variable bounds."""
         if self.callback is not None:
-            self.callback.report, self.callback.count = progress, 0
+            self.callback.report, self.callback.count, self.callback.error = progress, 0, None
         lbx, ubx = (self.lbx, self.ubx) if box is None else box
         args = dict(x0=x0, p=p, lbg=self.lbg, ubg=self.ubg, lbx=lbx, ubx=ubx)
         if lam_g0 is not None:
@@ -326,6 +330,9 @@ class Compiled:
         t0 = time.perf_counter()
         res = solver(**args)
         solve_time = time.perf_counter() - t0
+        if self.callback is not None and self.callback.error is not None:  # the progress function's own error
+            error, self.callback.error = self.callback.error, None
+            raise error
         stats = solver.stats()
         ipopt_status = stats.get("return_status", "unknown")
         g = np.asarray(res["g"]).ravel()

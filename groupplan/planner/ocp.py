@@ -208,7 +208,7 @@ class GroupOCP:
         start : (N, 2) array_like, optional
             New start positions (default: the mission's robots).
         target : Target, optional
-            New target of the same kind (a state for a state, a region for a region).
+            New target (another kind, a region for a state or the reverse, builds a new program).
         T : float, optional
             New horizon (fixed-horizon missions).
         warm_start : {"geodesic", "previous"} or Plan, optional
@@ -219,8 +219,11 @@ class GroupOCP:
         raise_on_failure : bool
             Raise :class:`InfeasibleProblemError` / :class:`IterationLimitError` /
             :class:`SolverError` when there is no plan (default); otherwise return it with its status.
+            A mission the checks before IPOPT prove infeasible (a target no cell holds, a start
+            closer than the separation, ...) raises either way: there is no solve to return.
         progress : callable ``(iteration, objective) -> None``, optional
-            Called after every IPOPT iteration (the objective is the energy per robot).
+            Called after every IPOPT iteration (the objective is the energy per robot). An error
+            it raises stops IPOPT and is raised from here.
         schedule : (K,) sequence of int, optional
             The corridor cell of every interval (default: shared among the cells by path length);
             a re-plan keeps the rest of an earlier plan's schedule, so that, unperturbed, it

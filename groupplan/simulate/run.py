@@ -134,6 +134,18 @@ def _recorded(record, n_rob):
     return ids
 
 
+def _checked_monitors(monitors):
+    """The monitors as a tuple, each a :class:`~groupplan.simulate.monitors.Monitor` (an int
+    failed deep inside the run on its missing ``name``)."""
+    from .monitors import Monitor
+
+    items = monitors if isinstance(monitors, (list, tuple)) else None
+    if items is None or not all(isinstance(m, Monitor) for m in items):
+        raise InputError(f"monitors must be a sequence of groupplan.simulate.monitors.Monitor (Clearance, "
+                         f"Separation, ...); got {str(monitors)[:80]}")
+    return tuple(items)
+
+
 def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float = 0.01, dt: float | None = None,
              integrator: str = "rk4", faults: Faults | None = None, bound: str = "invariant", record=None,
              method: str = "auto", progress=None, monitors=(), hold: str = "group", snapshots: int = 0) -> SimulationResult:
@@ -206,6 +218,7 @@ def simulate(q0: ArrayLike, behavior, t_final: float, *, control_period: float =
     q = faults.apply_initial(q)
     rho = containment_rho(q, ab, bound)  # raises DegenerateConfigurationError (bad input) at t = 0
     _check_snapshots(snapshots, n_rob)
+    monitors = _checked_monitors(monitors)
     loop = ClosedLoop(q, behavior, ab, holder, Tc, n_sub, n_per, faults=faults, stuck=stuck, drops=drops, rho=rho,
                       record=_recorded(record, n_rob), snapshots=int(snapshots), monitors=monitors)
     for k in range(n_per):
