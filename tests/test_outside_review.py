@@ -14,7 +14,7 @@ import pytest
 
 import groupplan as gp
 from groupplan.planner.result import exact_energy
-from groupplan.simulate import monitors
+from groupplan.simulate import SimulationResult, monitors
 from groupplan.problem import mission_from_document
 from groupplan.verify import LOCAL_OPTIMUM_TOLERANCE, LOCAL_RADIUS, check_local_optimum
 
@@ -429,3 +429,35 @@ def test_library_arguments_that_were_misread():
     with pytest.raises(KeyError, match="the caller's own"):
         ocp.solve(progress=progress)
     assert ocp.solve().energy == pytest.approx(plan.energy, rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory):
+    mission = gp.missions.load("paper_tunnel")
+    run = gp.track(mission, gp.plan(mission), faults=gp.Faults(dropouts=((1.0, (3,)),)))
+    path = tmp_path_factory.mktemp("run") / "run.npz"
+    with open(path, "wb") as fh:
+        run.simulation.to_npz(fh)
+    return path
+
+
+@pytest.mark.parametrize("name, change", [
+    ("present", lambda z: {"present": z["present"][:3]}),
+    ("speed", lambda z: {"step_t": z["step_t"][:5], "margin": z["margin"][:5]}),
+    ("energy", lambda z: {"energy": np.array(["a"] * z["energy"].size)}),
+    ("g", lambda z: {"g": np.where(np.arange(z["g"].size).reshape(z["g"].shape) == 3, np.nan, z["g"])}),
+    ("snapshots", lambda z: {"snapshots": z["snapshots"][:, :3]}),
+    ("snapshot_t", lambda z: {"snapshot_t": z["snapshot_t"][::-1]}),
+    ("g_broadcast", lambda z: {"g_broadcast": z["g_broadcast"][:5]}),
+    ("t", lambda z: {"t": z["t"][:, None]}),
+])
+def test_a_tampered_run_file_is_refused_naming_the_field(saved_run, tmp_path, name, change):
+    """`groupplan show` of a run.npz with `present` cut to 3 robots or `step_t` cut to 5 entries
+    failed with an internal error (exit 4: IndexError, ValueError), and strings as energies, NaN
+    in g, snapshots of the wrong robots or reversed snapshot times were drawn. Every field is
+    checked now (kind, shape, finiteness, order): a SavedResultError naming the file and the field."""
+    z = dict(np.load(saved_run))
+    np.savez(tmp_path / "run.npz", **{**z, **change(z)})
+    with pytest.raises(gp.SavedResultError, match=rf"run\.npz: field '{name}' "):
+        SimulationResult.from_npz(tmp_path / "run.npz")
+    SimulationResult.from_npz(saved_run)  # the untouched file reads

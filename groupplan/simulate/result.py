@@ -1,6 +1,7 @@
 """What a closed-loop run recorded, and its round trip through an NPZ file."""
 
 import json
+import math
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -173,17 +174,42 @@ class SimulationResult:
             raise
         except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
             raise SavedResultError(f"{path}: incomplete or inconsistent run file (missing or bad field {exc})") from exc
+        for name in ("t", "g", "g_broadcast", "g_dot_cmd", "g_dot_realised", "energy", "step_t", "margin", "speed_max",
+                     "positions", "q_final", "snapshot_t", "snapshots", "speed", *[f"monitor:{m}" for m in monitors]):
+            value = monitors[name[8:]] if name.startswith("monitor:") else getattr(result, name)
+            if not (isinstance(value, np.ndarray) and value.dtype.kind in "fiu"):
+                raise SavedResultError(f"{path}: field {name!r} holds {getattr(value, 'dtype', type(value).__name__)}; "
+                                       f"expected numbers")
+        for name in ("control_period", "dt", "rho"):
+            value = getattr(result, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+                raise SavedResultError(f"{path}: meta {name!r} is {value!r}; expected a finite number > 0")
+        if not isinstance(result.summaries, dict):
+            raise SavedResultError(f"{path}: meta 'summaries' is {type(result.summaries).__name__}; expected an object")
         K = result.t.size - 1
         n = result.abstraction.size
         d, ids = result.abstraction.dim, np.asarray(result.robot_ids)
-        checks = [("t", K >= 1 and bool(np.all(np.diff(result.t) > 0))),
+        N, S, M = result.n_robots, result.step_t.shape, result.snapshot_t.size
+        finite = lambda *a: all(bool(np.isfinite(x).all()) for x in a)  # noqa: E731
+        checks = [("t", result.t.ndim == 1 and K >= 1 and finite(result.t) and bool(np.all(np.diff(result.t) > 0))),
+                  ("g", finite(result.g)), ("energy", finite(result.energy)),
+                  ("step_t", result.step_t.ndim == 1 and finite(result.step_t) and bool(np.all(np.diff(result.step_t) > 0))),
+                  ("g_broadcast", result.g_broadcast.shape == (K, n)), ("g_dot_cmd", result.g_dot_cmd.shape == (K, n)),
+                  ("g_dot_realised", result.g_dot_realised.shape == (K, n)),
+                  ("speed", result.speed.shape in (S, (0,))), ("speed_max", result.speed_max.shape == (N,)),
+                  ("present", result.present.shape == (N,) and result.present.dtype == bool),
+                  ("stuck", result.stuck.shape in ((N,), (0,)) and result.stuck.dtype == bool),
+                  ("snapshot_t", result.snapshot_t.ndim == 1 and finite(result.snapshot_t)
+                   and bool(np.all(np.diff(result.snapshot_t) > 0))),
+                  ("snapshots", result.snapshots.shape in ((M, N, d), (0, 0, d)) and finite(result.snapshots)),
+                  *[(f"monitor:{m}", v.shape == S) for m, v in monitors.items()],
                   ("g", result.g.shape == (K + 1, n)), ("energy", result.energy.shape == (K + 1,)),
                   ("margin", result.margin.shape == result.step_t.shape),
                   ("positions", result.positions.shape == (K + 1, ids.size, d)
                    and bool(np.isfinite(result.positions).all())),
                   ("robot_ids", ids.ndim == 1 and ids.dtype.kind in "iu" and np.unique(ids).size == ids.size
                    and (ids.size == 0 or 0 <= ids.min() and ids.max() < result.n_robots)),
-                  ("q_final", result.q_final.shape == (result.n_robots, d))]
+                  ("q_final", result.q_final.shape == (result.n_robots, d) and finite(result.q_final))]
         for name, ok in checks:
             if not ok:
                 raise SavedResultError(f"{path}: field {name!r} is inconsistent (its shape, its values, or against "
