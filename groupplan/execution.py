@@ -722,18 +722,24 @@ def _promises(mission, run, target_error, deadline):
     radius and limits, not the buffered ones it was planned with)."""
     tol = mission.workspace.tolerance
     c = mission.constraints
-    out = [Promise("free space", run.worst_clear >= -tol, run.worst_clear, -tol, math.nan, 0,
-                   f"a counted robot left the free space ({run.clear_where})")]
+    # each detail says what happened, kept or broken (a kept promise's read like a violation)
+    clear_ok = run.worst_clear >= -tol
+    out = [Promise("free space", clear_ok, run.worst_clear, -tol, math.nan, 0,
+                   f"{'every counted robot in the free space; the closest' if clear_ok else 'a counted robot left the free space; the worst'}"
+                   f" clearance {run.worst_clear:.4g} ({run.clear_where})")]
     if c.separation is not None:
-        out.append(Promise("separation", run.worst_pair >= c.separation - tol, run.worst_pair - c.separation, -tol,
-                           math.nan, 0, f"closest pair {run.worst_pair:.4g} < {c.separation:g} ({run.pair_where})"))
+        ok = run.worst_pair >= c.separation - tol
+        out.append(Promise("separation", ok, run.worst_pair - c.separation, -tol, math.nan, 0,
+                           f"closest pair {run.worst_pair:.4g} {'>=' if ok else '<'} {c.separation:g} ({run.pair_where})"))
     if c.max_speed is not None:
         fastest = math.sqrt(run.speed2)
-        out.append(Promise("speed", fastest <= c.max_speed * (1 + 1e-6), c.max_speed - fastest, 0.0, math.nan, 0,
-                           f"a robot was commanded {fastest:.6g} > {c.max_speed:g}"))
+        ok = fastest <= c.max_speed * (1 + 1e-6)
+        out.append(Promise("speed", ok, c.max_speed - fastest, 0.0, math.nan, 0,
+                           f"the fastest robot was commanded {fastest:.6g} {'<=' if ok else '>'} {c.max_speed:g}"))
     if c.grouping is not None:
-        out.append(Promise("grouping", run.widest <= c.grouping * (1 + 1e-6), c.grouping - run.widest, 0.0,
-                           math.nan, 0, f"widest pair {run.widest:.6g} > {c.grouping:g} ({run.widest_where})"))
+        ok = run.widest <= c.grouping * (1 + 1e-6)
+        out.append(Promise("grouping", ok, c.grouping - run.widest, 0.0, math.nan, 0,
+                           f"widest pair {run.widest:.6g} {'<=' if ok else '>'} {c.grouping:g} ({run.widest_where})"))
     if run.flat is not None:
         f = run.flat
         out.append(Promise("degeneracy", f.worst >= f.limit, f.worst, f.limit, f.t_worst, f.count,

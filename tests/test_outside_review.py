@@ -461,3 +461,14 @@ def test_a_tampered_run_file_is_refused_naming_the_field(saved_run, tmp_path, na
     with pytest.raises(gp.SavedResultError, match=rf"run\.npz: field '{name}' "):
         SimulationResult.from_npz(tmp_path / "run.npz")
     SimulationResult.from_npz(saved_run)  # the untouched file reads
+
+
+def test_a_kept_promise_of_an_executed_run_does_not_read_as_broken():
+    """track --replan's summary said "a counted robot left the free space (robot 11 at ...)" and
+    "closest pair 0.25 < 0.25" for promises it kept. Each detail now says what happened: on
+    s_bend without faults every promise is kept and each detail reads so."""
+    result = gp.execute(gp.missions.load("s_bend"), replan_every=1.0, deadline=float("inf"))
+    by_name = {p.name: p for p in result.promises}
+    assert all(p.kept for p in result.promises)
+    assert by_name["free space"].detail.startswith("every counted robot in the free space; the closest clearance")
+    assert " >= " in by_name["separation"].detail and " < " not in by_name["separation"].detail
