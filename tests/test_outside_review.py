@@ -472,3 +472,19 @@ def test_a_kept_promise_of_an_executed_run_does_not_read_as_broken():
     assert all(p.kept for p in result.promises)
     assert by_name["free space"].detail.startswith("every counted robot in the free space; the closest clearance")
     assert " >= " in by_name["separation"].detail and " < " not in by_name["separation"].detail
+
+
+def test_a_saved_plan_with_a_huge_mean_is_refused_in_one_line(tmp_path):
+    """A plan.json with a mean of 1e300 was refused (exit 2) after a warning line (numpy's
+    overflow in the energy's squares): two lines. Its numbers are bounded as a mission's are."""
+    import json
+
+    plan_dir = tmp_path / "p"
+    res = _cli("plan", gp.missions.path("paper_tunnel"), "--out", plan_dir, "--no-track", "--quiet", cwd=tmp_path)
+    assert res.returncode == 0
+    data = json.loads((plan_dir / "plan.json").read_text())
+    data["mu"][3][0] = 1e300
+    (plan_dir / "plan.json").write_text(json.dumps(data))
+    res = _cli("export", plan_dir, "--format", "csv", "--out", tmp_path / "e", cwd=tmp_path)
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "mu: values must be finite with magnitude <= 1e+09; got up to 1e+300" in res.stderr

@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 
-from .._validate import as_positions, as_whole
+from .._validate import MAX_MAGNITUDE, as_positions, as_whole
 from ..abstraction import as_abstraction
 from ..errors import InputError, SavedResultError
 
@@ -351,6 +351,12 @@ class Plan:
         mu = np.asarray(data["mu"], float)
         Phi = np.asarray(data["Phi"], float)
         Sigma0 = np.asarray(data["Sigma0"], float)
+        for field, value, limit in (("times", times, MAX_MAGNITUDE), ("mu", mu, MAX_MAGNITUDE), ("Phi", Phi, MAX_MAGNITUDE),
+                                    ("Sigma0", Sigma0, MAX_MAGNITUDE**2)):
+            # the bounds a mission's numbers have (a mean of 1e300 overflowed the energy's squares
+            # into a warning line before the refusal)
+            if value.size and not np.abs(value).max() <= limit:
+                bad(field, f"values must be finite with magnitude <= {limit:g}; got up to {np.abs(value).max():g}")
         if K < 1 or not np.all(np.diff(times) > 0) or times[0] != 0.0:
             bad("times", "must start at 0 and increase, with at least 2 knots")
         if mu.shape != (K + 1, 2):
