@@ -488,3 +488,16 @@ def test_a_saved_plan_with_a_huge_mean_is_refused_in_one_line(tmp_path):
     res = _cli("export", plan_dir, "--format", "csv", "--out", tmp_path / "e", cwd=tmp_path)
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
     assert "mu: values must be finite with magnitude <= 1e+09; got up to 1e+300" in res.stderr
+
+
+def test_the_separation_monitor_sees_two_robots_pass_between_two_steps():
+    """Two robots 0.61 m apart at both steps, passing within 0.1 m of each other on the straight
+    way between: the monitor only saw the steps' 0.61 m. Their difference moves from (-0.6, 0.1) to (0.6, 0.1) (robot 1 minus robot 0), so the closest
+    approach is 0.1 exactly, at the middle; a third robot far away changes nothing."""
+    sep = monitors.Separation(0.3, 1e-9)
+    q0 = np.array([[0.0, 0.0], [-0.6, 0.1], [5.0, 5.0]])
+    q1 = np.array([[0.0, 0.0], [0.6, 0.1], [5.0, 5.0]])
+    sep(0.0, q0, None)
+    sep(0.1, q1, None)
+    assert sep.worst == pytest.approx(0.1 - 0.3, abs=1e-12)
+    assert sep.pairs == {(0, 1)} and "between two steps" in sep.where

@@ -28,17 +28,18 @@ def segments_outside(workspace, p0, p1, radius, limit):
     return rows, min(float(depth[k]), 2 * limit), int(rows[k[1]]), pts[k[0], k[1]]
 
 
-def pairs_between(p0, p1, reach):
+def pairs_between(p0, p1, reach, tree=None):
     """The closest approach of any two robots moving straight from p0 to p1 (R, 2) at once
     (their difference moves straight too, so its smallest length is a convex quadratic's
     minimum, exact): among the pairs within ``reach`` plus the farthest two steps at p1 (no other
-    pair can come within ``reach``). Returns ``(distance, i, j, s)`` or None without such pairs."""
+    pair can come within ``reach``). ``tree``: a k-d tree of p1 already built. Returns
+    ``(distance, i, j, s)`` or None without such pairs."""
     from scipy.spatial import cKDTree
 
     from ..pairs import interval_minimum
 
-    step = float(np.linalg.norm(p1 - p0, axis=1).max()) if len(p0) else 0.0
-    pairs = cKDTree(p1).query_pairs(reach + 2 * step, output_type="ndarray")
+    step = float(np.sqrt(np.max(np.einsum("ij,ij->i", p1 - p0, p1 - p0)))) if len(p0) else 0.0
+    pairs = (tree if tree is not None else cKDTree(p1)).query_pairs(reach + 2 * step, output_type="ndarray")
     if not len(pairs):
         return None
     m, s = interval_minimum(p0[pairs[:, 0]] - p0[pairs[:, 1]], p1[pairs[:, 0]] - p1[pairs[:, 1]])
@@ -215,8 +216,9 @@ class Clearance(Monitor):
 
 
 class Separation(Monitor):
-    """The closest pair of robots (a k-d tree each step); pairs ever closer than the separation.
-    Reported as distance minus separation (> 0 kept)."""
+    """The closest pair of robots (a k-d tree each step, and each pair's straight way since the
+    last step: :func:`pairs_between`); pairs ever closer than the separation. Reported as
+    distance minus separation (> 0 kept)."""
 
     name = "separation"
 
@@ -225,6 +227,7 @@ class Separation(Monitor):
         self.separation = float(separation)
         self.limit = -tolerance
         self.pairs = set()
+        self._prev = None
 
     @property
     def count(self):
@@ -243,7 +246,19 @@ class Separation(Monitor):
                 self.pairs.add((min(ga, gb), max(ga, gb)))
         j = int(idx[i, 1])
         ga, gb = (int(ids[i]), int(ids[j])) if ids is not None else (i, j)
-        self._note(t, value, f"robots {min(ga, gb)} and {max(ga, gb)}, {dist[i, 1]:.6g} apart")
+        where = f"robots {min(ga, gb)} and {max(ga, gb)}, {dist[i, 1]:.6g} apart"
+        # between the steps each robot moves straight (the velocity hold): a pair can pass closer
+        # than at either step (only while every robot is present: ids None, the same rows)
+        if ids is None and self._prev is not None and self._prev.shape == q.shape:
+            close = pairs_between(self._prev, q, float(dist[i, 1]), tree)
+            if close is not None and close[0] - self.separation < value:
+                d, a, b, _ = close
+                value = d - self.separation
+                where = f"robots {min(a, b)} and {max(a, b)}, {d:.6g} apart (between two steps)"
+                if value < self.limit:
+                    self.pairs.add((min(a, b), max(a, b)))
+        self._prev = q.copy() if ids is None else None
+        self._note(t, value, where)
         return value
 
 
