@@ -103,7 +103,12 @@ def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells
     if lost.any():
         ax.scatter(last[lost, 0], last[lost, 1], marker="o", facecolor="none", edgecolor="0.5", s=25, zorder=4,
                    label="lost robots")
-    mu0 = ab.unpack(result.g[0])[0]
+    _start_goal_axes(ax, ab.unpack(result.g[0])[0], target, title)
+    return fig
+
+
+def _start_goal_axes(ax, mu0, target, title):
+    """Start and goal marked, equal axes in metres, the legend and the title."""
     ax.plot(*mu0[:2], "s", color="tab:green", ms=7, zorder=5, label="start")
     if target is not None and target.mu is not None:
         ax.plot(*target.mu, "*", color="tab:orange", ms=12, zorder=5, label="goal")
@@ -113,7 +118,6 @@ def snapshot_figure(result, *, count=8, rhos=None, obstacles=(), discs=(), cells
     ax.legend(loc="best", fontsize=8)
     if title:
         ax.set_title(title)
-    return fig
 
 
 def plan_figure(plan, q0, *, count=8, workspace=None, target=None, title=None, figsize=(8, 6.5)):
@@ -147,14 +151,7 @@ def plan_figure(plan, q0, *, count=8, workspace=None, target=None, title=None, f
             ax.plot(*np.vstack([hull, hull[:1]]).T, color="tab:red", lw=1.0, label="their convex hull" if j == 0 else None)
         ax.annotate(f"t = {t:.2f} s", p.mean(axis=0), textcoords="offset points", xytext=(0, 8), fontsize=7,
                     ha="center", color="0.25")
-    ax.plot(*plan.mu[0], "s", color="tab:green", ms=7, zorder=5, label="start")
-    if target is not None and target.mu is not None:
-        ax.plot(*target.mu, "*", color="tab:orange", ms=12, zorder=5, label="goal")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title or "planned motion (not tracked)")
+    _start_goal_axes(ax, plan.mu[0], target, title or "planned motion (not tracked)")
     return fig
 
 
