@@ -217,6 +217,7 @@ def test_more_robots_than_their_box_holds_are_refused_by_area():
                    gp.Workspace(bounds=[[-1.0, 12.0], [-1.0, 12.0]]), robot_radius=0.1)
 
 
+@pytest.mark.slow  # a plan and a tracked run of 10 s at 0.01 s: about 3 s
 def test_a_clearance_that_is_a_lower_bound_says_so():
     """Three robots that stay 2.6 m or more from every wall: the free-space monitor evaluates
     robots that far only now and then (a lower bound in between: the distance to a wall is
@@ -360,19 +361,29 @@ def test_a_re_solve_with_a_new_horizon_keeps_the_waypoints_times():
         ocp.solve(T=4.7)
 
 
+@pytest.fixture(scope="module")
+def planned_tunnel(tmp_path_factory):
+    """paper_tunnel planned by the command line (--no-track), once for the tests that edit a copy."""
+    folder = tmp_path_factory.mktemp("planned") / "p"
+    res = _cli("plan", gp.missions.path("paper_tunnel"), "--out", folder, "--no-track", "--quiet", cwd=folder.parent)
+    assert res.returncode == 0, res.stderr
+    return folder
+
+
+@pytest.mark.xdist_group("planned_tunnel")  # the tests of that folder share a worker: it is planned once
 @pytest.mark.parametrize("edit, check", [
     ({"max_speed": 1.0}, "plan_speed"),
     ({"grouping": 2.0}, "plan_grouping"),
 ])
-def test_export_refuses_a_plan_that_breaks_a_promise_of_its_saved_mission(tmp_path, edit, check):
+def test_export_refuses_a_plan_that_breaks_a_promise_of_its_saved_mission(planned_tunnel, tmp_path, edit, check):
     """export checked only the free space and the separation: a plan.json whose saved mission
     asks for a speed limit (or a grouping bound) the plan breaks was exported, exit 0. Every plan
     check of verify runs first now: exit 1 naming the check, and nothing is written."""
     import json
+    import shutil
 
     plan_dir = tmp_path / "p"
-    res = _cli("plan", gp.missions.path("paper_tunnel"), "--out", plan_dir, "--no-track", "--quiet", cwd=tmp_path)
-    assert res.returncode == 0, res.stderr
+    shutil.copytree(planned_tunnel, plan_dir)
     data = json.loads((plan_dir / "plan.json").read_text())
     data["mission"].setdefault("constraints", {}).update(edit)
     (plan_dir / "plan.json").write_text(json.dumps(data))
@@ -463,6 +474,7 @@ def test_a_tampered_run_file_is_refused_naming_the_field(saved_run, tmp_path, na
     SimulationResult.from_npz(saved_run)  # the untouched file reads
 
 
+@pytest.mark.slow  # a closed loop with re-planning every second: about 4 s
 def test_a_kept_promise_of_an_executed_run_does_not_read_as_broken():
     """track --replan's summary said "a counted robot left the free space (robot 11 at ...)" and
     "closest pair 0.25 < 0.25" for promises it kept. Each detail now says what happened: on
@@ -474,14 +486,15 @@ def test_a_kept_promise_of_an_executed_run_does_not_read_as_broken():
     assert " >= " in by_name["separation"].detail and " < " not in by_name["separation"].detail
 
 
-def test_a_saved_plan_with_a_huge_mean_is_refused_in_one_line(tmp_path):
+@pytest.mark.xdist_group("planned_tunnel")  # the tests of that folder share a worker: it is planned once
+def test_a_saved_plan_with_a_huge_mean_is_refused_in_one_line(planned_tunnel, tmp_path):
     """A plan.json with a mean of 1e300 was refused (exit 2) after a warning line (numpy's
     overflow in the energy's squares): two lines. Its numbers are bounded as a mission's are."""
     import json
+    import shutil
 
     plan_dir = tmp_path / "p"
-    res = _cli("plan", gp.missions.path("paper_tunnel"), "--out", plan_dir, "--no-track", "--quiet", cwd=tmp_path)
-    assert res.returncode == 0
+    shutil.copytree(planned_tunnel, plan_dir)
     data = json.loads((plan_dir / "plan.json").read_text())
     data["mu"][3][0] = 1e300
     (plan_dir / "plan.json").write_text(json.dumps(data))
