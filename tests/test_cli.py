@@ -356,6 +356,7 @@ def _edited(src, dst, name, edit):
     return dst
 
 
+@pytest.mark.xdist_group("tracked")  # the tests of the tracked folder share a worker: it is made once
 @pytest.mark.parametrize("name, edit, commands, named", [
     ("plan.json", lambda d: d["mission"]["target"].update(mu=[16.0, 0.0]), ("show", "export"),
      "plan ends at g = [15.0, 0.0"),
@@ -386,6 +387,7 @@ def test_edited_results_are_bad_input_for_every_command(cli, tracked, tmp_path, 
         assert err.strip().count("\n") == 0 and named in err, (command, err)
 
 
+@pytest.mark.xdist_group("tracked")  # the tests of the tracked folder share a worker: it is made once
 def test_show_refuses_a_run_of_another_mission(cli, tracked):
     """show --problem with another mission drew this run in that mission's workspace (exit 0)."""
     code, _, err = cli("show", tracked, "--problem", ROOT / "problems" / "gather_spread.toml", "--no-animation")
@@ -410,6 +412,7 @@ def test_options_that_would_do_nothing_are_refused(cli, tmp_path, flags, named):
     assert code == 2 and named in err and err.strip().count("\n") == 0, err
 
 
+@pytest.mark.xdist_group("tracked")  # the tests of the tracked folder share a worker: it is made once
 def test_export_refuses_crazyswarm_options_for_a_knot_table(cli, tracked, tmp_path):
     code, _, err = cli("export", tracked, "--out", tmp_path / "x", "--format", "csv", "--z", "5")
     assert code == 2 and "--z: only with --format crazyswarm" in err
@@ -438,6 +441,7 @@ def _rotated(d):
     d["energy"] = exact_energy(np.array(d["times"]), np.array(d["mu"]), Phi, np.array(d["Sigma0"]), d["n_robots"])
 
 
+@pytest.mark.xdist_group("tracked")  # the tests of the tracked folder share a worker: it is made once
 @pytest.mark.parametrize("edit, named", [
     (_rotated, "is not symmetric positive definite"),  # the run then broke the separation (exit 1)
     # a variance plan stretched along x at one knot (symmetric step maps, but no longer phi I)
@@ -449,14 +453,13 @@ def test_a_plan_the_law_cannot_realise_is_refused_on_load(cli, tracked, tmp_path
     assert code == 2 and named in err, err
 
 
-def test_tracking_into_the_plans_own_folder_never_loses_the_plan(tmp_path, cli):
+@pytest.mark.xdist_group("tracked")  # the tests of the tracked folder share a worker: it is made once
+def test_tracking_into_the_plans_own_folder_never_loses_the_plan(tmp_path, cli, tracked):
     """``track --plan DIR --out DIR``: the folder was cleaned before the plan was checked against
     the mission and before the run, so a refused mission (another robot count) or a run that
     failed (noise that puts the broadcasts outside G) left DIR empty, its plan.json deleted. Now
     the plan is checked first (exit 2, nothing touched) and written back before the run."""
-    out, folder = tmp_path / "planned", tmp_path / "pt"
-    code, _, err = cli("plan", PAPER, "--out", out, "--no-verify", "--no-figures", "--quiet")  # a plan and its run
-    assert code == 0, err
+    out, folder = tracked, tmp_path / "pt"  # a plan and its run (plan --no-verify --no-figures), only read here
     shutil.copytree(out, folder)
     before = (folder / "plan.json").read_bytes()
     other = ROOT / "problems" / "s_bend.toml"

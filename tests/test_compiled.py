@@ -23,6 +23,10 @@ from groupplan.simulate.run import ClosedLoop
 
 pytest.importorskip("numba")
 
+#: Loading numba and the cached kernels costs a process about a second, and small_swarm is planned
+#: once per process: this module's tests share one worker (pytest-xdist, --dist loadgroup).
+pytestmark = pytest.mark.xdist_group("compiled")
+
 RTOL = 1e-12
 
 

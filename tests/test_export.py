@@ -182,15 +182,25 @@ def test_export_altitude_and_yaw_are_checked(tmp_path):
         gp.export.crazyswarm(plan, mission, tmp_path, yaw=100.0)
 
 
+@pytest.fixture(scope="module")
+def smoothed_default(tunnel, tmp_path_factory):
+    """The smoothed export of robots 2 and 5 with check_smoothed's default blocks and pair
+    method, made once for the three ways compared with it below."""
+    mission, plan = tunnel
+    return gp.export.crazyswarm(plan, mission, tmp_path_factory.mktemp("ref"), smooth=0.01, robots=[2, 5])
+
+
+@pytest.mark.xdist_group("smoothed_default")  # the three ways share a worker: the default export is made once
 @pytest.mark.parametrize("brute_pairs, block", [(0, 7), (10**9, 7), (0, 10**9)])
-def test_the_dense_check_is_the_same_in_blocks_and_by_k_d_tree(tunnel, tmp_path, monkeypatch, brute_pairs, block):
+def test_the_dense_check_is_the_same_in_blocks_and_by_k_d_tree(tunnel, smoothed_default, tmp_path, monkeypatch,
+                                                               brute_pairs, block):
     """check_smoothed takes its instants in blocks and the closest pair by one array operation
     (small N) or a k-d tree an instant (large N): every way gives the same figures as the
     default, to the last bit (the same minima over the same positions). The closest pair is
     also the brute-force minimum over every pair at every instant, computed here from the
     written files' coefficients."""
     mission, plan = tunnel
-    ref = gp.export.crazyswarm(plan, mission, tmp_path / "ref", smooth=0.01, robots=[2, 5])
+    ref = smoothed_default
     monkeypatch.setattr(gp.export, "CHECK_BRUTE_PAIRS", brute_pairs)
     monkeypatch.setattr(gp.export, "CHECK_BLOCK_POSITIONS", block)
     got = gp.export.crazyswarm(plan, mission, tmp_path / "got", smooth=0.01, robots=[2, 5])

@@ -41,14 +41,24 @@ def random_convex(rng, n=None, centre=None, radii=None):
 
 
 def edge_slack(vertices, p):
-    """min over edges of the signed distance to the edge line, by cross products (> 0 inside)."""
+    """min over edges of the signed distance to the edge line, by cross products (> 0 inside):
+    (e_x (p_y - v_y) - e_y (p_x - v_x)) / |e| for each edge e from vertex v. The same operations
+    in the same order as on the rows of ``p - v`` (so the same bits), on contiguous copies of the
+    two columns and in place: the grids of the clip tests have millions of points."""
     v = np.asarray(vertices, float)
     p = np.atleast_2d(p)
+    x, y = np.array(p[:, 0], dtype=float), np.array(p[:, 1], dtype=float)
     out = np.full(p.shape[0], np.inf)
+    rx, ry = np.empty_like(x), np.empty_like(y)
     for k in range(len(v)):
         e = v[(k + 1) % len(v)] - v[k]
-        r = p - v[k]
-        out = np.minimum(out, (e[0] * r[:, 1] - e[1] * r[:, 0]) / math.hypot(*e))
+        np.subtract(x, v[k, 0], out=rx)
+        np.subtract(y, v[k, 1], out=ry)
+        np.multiply(ry, e[0], out=ry)
+        np.multiply(rx, e[1], out=rx)
+        np.subtract(ry, rx, out=ry)
+        np.divide(ry, math.hypot(*e), out=ry)
+        np.minimum(out, ry, out=out)
     return out
 
 
@@ -92,12 +102,15 @@ def exact_distance(vertices, p):
     test_signed_clearance_and_distance_vs_brute_force."""
     v = np.asarray(vertices, float)
     p = np.atleast_2d(p)
+    x, y = np.array(p[:, 0], dtype=float), np.array(p[:, 1], dtype=float)
     best = np.full(p.shape[0], np.inf)
     for k in range(len(v)):
         a, b = v[k], v[(k + 1) % len(v)]
         e = b - a
         t = np.clip(((p - a) @ e) / (e @ e), 0.0, 1.0)
-        best = np.minimum(best, np.linalg.norm(p - (a + t[:, None] * e), axis=1))
+        # |p - (a + t e)| column by column: the operations of np.linalg.norm(..., axis=1), the same bits
+        dx, dy = x - (a[0] + t * e[0]), y - (a[1] + t * e[1])
+        np.minimum(best, np.sqrt(dx * dx + dy * dy), out=best)
     slack = edge_slack(v, p)
     return np.where(slack > 0, -slack, best)
 

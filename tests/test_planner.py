@@ -3,6 +3,7 @@ the paper's hand-made fields (sec. 4.1), exact per-robot checks of its plans, an
 that used to be refused or misreported."""
 
 import functools
+import importlib
 import pathlib
 
 import re
@@ -16,6 +17,13 @@ from conftest import PAPER_Q0
 from test_simulate import paper_energy_closed_form
 
 PROBLEMS = pathlib.Path(__file__).resolve().parent.parent / "problems"
+
+#: The module groupplan.verify (``gp.verify`` is its entry point, the function). Tests that read
+#: only verify's checks of the plan against the mission (``plan_free_space``, ``plan_separation``,
+#: ``plan_horizon``, ...) call those checks, the same functions gp.verify calls, and skip the rest
+#: of gp.verify they never read (its re-solve of the mission from the plan and its QP cross-check
+#: of the law: about half a second a call).
+V = importlib.import_module("groupplan.verify")
 
 
 def free_space(abstraction, *, K=10, target=None, T=2.0, **extra):
@@ -64,6 +72,14 @@ def test_geodesic_energy_is_the_full_state_minimum():
     assert gp.track(problem, plan).energy == pytest.approx(exact, rel=1e-8)
 
 
+@functools.lru_cache(maxsize=None)
+def _gather_spread_at_20_intervals():
+    """gather_spread planned with ``intervals=20``, once for the tests that read that plan."""
+    problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
+    return problem, gp.plan(problem, intervals=20)
+
+
+@pytest.mark.xdist_group("gather_spread_20")  # the tests of that plan share a worker: it is made once
 def test_waypoints_follow_an_intervals_override():
     """A waypoint at t = 6 of a 12 s mission sits on knot 30 of 60; with 20 intervals it is knot 10;
     with 25 it is no knot at all (6 / 12 * 25 = 12.5), which is an input error."""
@@ -72,7 +88,7 @@ def test_waypoints_follow_an_intervals_override():
         gp.plan(problem, intervals=25)
     with pytest.raises(gp.InputError, match="intervals must be a whole number"):
         gp.plan(problem, intervals=2.7)
-    plan = gp.plan(problem, intervals=20)
+    _, plan = _gather_spread_at_20_intervals()
     assert np.allclose(plan(6.0), [10.0, 0.0, 0.5, 0.0, 0.1], atol=1e-6)
 
 
@@ -101,6 +117,7 @@ def test_track_rejects_a_plan_for_other_robots():
         gp.track(other, plan)
 
 
+@pytest.mark.xdist_group("paper_tunnel_tracked")  # the tests of that run share a worker: it is made once
 def test_rate_is_the_derivative_of_the_plan():
     """Central differences (h = 1e-6, error O(h^2)) of plan(t) inside the intervals equal plan.rate."""
     problem, plan, _ = _tracked("paper_tunnel")
@@ -156,6 +173,7 @@ def _tracked(name):
     return problem, plan, run
 
 
+@pytest.mark.xdist_group("paper_tunnel_tracked")  # the tests of that run share a worker: it is made once
 def test_paper_tunnel_mission():
     """Sec. 4.1's robots and tunnel, planned optimally: cheaper than the paper's hand-made fields
     (their energy from the closed form of test_simulate) and dearer than free space
@@ -201,8 +219,7 @@ def test_s_bend_variance_passes_with_the_exact_hull_but_not_as_a_circle():
     problem = gp.problem_from_dict(data)
     plan = gp.plan(problem)
     assert plan.success
-    report = gp.verify(problem, plan, full_state=False)
-    assert report["plan_free_space"].passed and report["plan_separation"].passed
+    assert V.check_free_space(problem, plan).passed and V.check_separation(problem, plan).passed
 
 
 @pytest.mark.slow
@@ -279,6 +296,13 @@ def _zigzag_with_floor(count=10, K=20):
         "constraints": {"min_eigenvalue": 0.2}, "solver": {"intervals": K}})
 
 
+@functools.lru_cache(maxsize=None)
+def _zigzag_plan():
+    """_zigzag_with_floor() and its plan, made once for the tests here and in test_tracking."""
+    mission = _zigzag_with_floor()
+    return mission, gp.plan(mission)
+
+
 def _lambda_min_over_every_t(mission, plan, samples=200):
     """lambda_min of the planned robots' covariance Phi(s) Sigma_0 Phi(s)^T, Phi linear between
     knots, on a dense grid of every interval (numpy's eigvalsh, not the planner's rows)."""
@@ -288,6 +312,7 @@ def _lambda_min_over_every_t(mission, plan, samples=200):
     return np.linalg.eigvalsh(P @ S0 @ np.swapaxes(P, -1, -2))[..., 0]
 
 
+@pytest.mark.xdist_group("zigzag")  # with test_tracking's run of it: one worker, the plan made once
 def test_the_eigenvalue_floor_holds_where_both_eigenvalues_bind():
     """constraints.min_eigenvalue = 0.2 on a group squeezed to the floor in both directions. The
     floor was two rows, S11 >= f and det(Sigma - f I) >= 0 (Sylvester's test for definiteness):
@@ -296,8 +321,7 @@ def test_the_eigenvalue_floor_holds_where_both_eigenvalues_bind():
     lambda_min 1e-4 under (IPOPT's tolerance on it). Now the planner checks lambda_min itself and
     raises the knot's floor where it falls short: the floor holds at every t (within 1e-9 of
     it: the rows keep ten times IPOPT's tolerance above), and plan.margins reports it exactly."""
-    mission = _zigzag_with_floor()
-    plan = gp.plan(mission)
+    mission, plan = _zigzag_plan()
     lam = _lambda_min_over_every_t(mission, plan)
     assert lam.min() >= 0.2 - 1e-9, lam.min()
     knots = np.linalg.eigvalsh(plan.Phi @ np.cov(mission.q0.T, bias=True) @ np.swapaxes(plan.Phi, 1, 2))[1:, 0]
@@ -420,7 +444,7 @@ def test_robots_inside_but_ellipse_outside_plan_with_the_hull():
     problem = _square_of_robots("hull")
     plan = gp.plan(problem)
     assert plan.success and plan.bound == "hull"
-    assert gp.verify(problem, plan, full_state=False)["plan_free_space"].passed
+    assert V.check_free_space(problem, plan).passed
 
 
 def test_robots_exactly_on_a_wall_are_accepted():
@@ -527,11 +551,11 @@ def test_a_built_program_is_solved_again_without_a_rebuild():
     assert longer.T == 2.5 and longer.energy < first.energy  # more time, less energy (energy ~ 1/T)
 
 
+@pytest.mark.xdist_group("gather_spread_20")  # the tests of that plan share a worker: it is made once
 def test_separation_is_certified_for_every_pair_at_every_t():
     """gather_spread: the closest pair over every interval, by brute force over all 1770 pairs and
     the exact minimum of each pair's quadratic, is at least the separation."""
-    problem = gp.load_problem(PROBLEMS / "gather_spread.toml")
-    plan = gp.plan(problem, intervals=20)
+    problem, plan = _gather_spread_at_20_intervals()
     dev = problem.q0 - problem.q0.mean(axis=0)
     worst = min(gp.pairs.all_pairs_minimum(dev, plan.Phi[j], plan.Phi[j + 1])[1].min() for j in range(plan.K))
     assert worst >= problem.constraints.separation * (1 - 1e-9)
@@ -555,6 +579,25 @@ def _hull_rows_of(plan, mission):
     return worst
 
 
+def _s_bend_speed_limited():
+    """s_bend at 40 intervals with a speed limit of 9."""
+    mission = gp.load_problem(PROBLEMS / "s_bend.toml")
+    return mission.replace(solver=mission.solver.replace(intervals=40),
+                           constraints=mission.constraints.replace(max_speed=9.0))
+
+
+@functools.lru_cache(maxsize=None)
+def _every_vertex_held():
+    """The plan of _s_bend_speed_limited with every hull vertex held (the slots capped at the
+    hull's), made once for both widths below: the same mission and program, so the same plan."""
+    import groupplan.planner.enclosure as enclosure
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(enclosure, "VERTEX_SLOTS", 64)  # capped at the hull's slots: every vertex
+        return gp.GroupOCP(_s_bend_speed_limited()).solve()
+
+
+@pytest.mark.xdist_group("s_bend_every_vertex")  # both widths share a worker: the plan they compare with is made once
 @pytest.mark.parametrize("width", [1, 2])
 def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, width):
     """The program holds only a few hull vertices per row group (a cell face, an interval's speed)
@@ -566,11 +609,8 @@ def test_a_few_held_vertices_give_the_plan_with_every_vertex_held(monkeypatch, w
     speed margins are the least over every vertex, computed here from the plan alone."""
     import groupplan.planner.enclosure as enclosure
 
-    mission = gp.load_problem(PROBLEMS / "s_bend.toml")
-    mission = mission.replace(solver=mission.solver.replace(intervals=40),
-                              constraints=mission.constraints.replace(max_speed=9.0))
-    monkeypatch.setattr(enclosure, "VERTEX_SLOTS", 64)  # capped at the hull's slots: every vertex
-    full = gp.GroupOCP(mission).solve()
+    mission = _s_bend_speed_limited()
+    full = _every_vertex_held()
     monkeypatch.setattr(enclosure, "VERTEX_SLOTS", width)
     choose = enclosure.HullEnclosure.slot_values
     calls = []
@@ -607,6 +647,19 @@ def _four_obstacles(bound="hull", min_eigenvalue=None):
     return gp.problem_from_dict(data)
 
 
+@functools.lru_cache(maxsize=None)
+def _a_line_for_every_obstacle(bound):
+    """The plan of _four_obstacles with a line for every (obstacle, interval), made once per bound
+    (the hull's for both slot counts below: the same mission and program, so the same plan)."""
+    import groupplan.planner.lines as lines
+
+    mission = _four_obstacles(bound, min_eigenvalue=1e-3 if bound == "invariant" else None)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(lines, "LINE_SLOTS", 4)
+        return gp.GroupOCP(mission).solve()
+
+
+@pytest.mark.xdist_group("four_obstacles_every_line")  # one worker: the plans compared with are made once
 @pytest.mark.parametrize("slots, bound", [(1, "hull"), (2, "hull"), (1, "invariant")])
 def test_lines_for_the_nearest_obstacles_give_the_plan_with_a_line_for_every_obstacle(monkeypatch, slots, bound):
     """Four obstacles, each interval holding lines for only one or two of them: the first lines
@@ -625,8 +678,7 @@ def test_lines_for_the_nearest_obstacles_give_the_plan_with_a_line_for_every_obs
     import groupplan.planner.lines as lines
 
     mission = _four_obstacles(bound, min_eigenvalue=1e-3 if bound == "invariant" else None)
-    monkeypatch.setattr(lines, "LINE_SLOTS", 4)
-    every = gp.GroupOCP(mission).solve()
+    every = _a_line_for_every_obstacle(bound)
     monkeypatch.setattr(lines, "LINE_SLOTS", slots)
     choose = lines.ObstacleLines.choose
     calls = []
@@ -641,8 +693,7 @@ def test_lines_for_the_nearest_obstacles_give_the_plan_with_a_line_for_every_obs
     assert few.info["solves"] > every.info["solves"] and ocp.lines.slots == slots  # the first lines did not hold
     assert few.energy == pytest.approx(every.energy, rel=1e-8)
     assert np.abs(few.Phi - every.Phi).max() < 1e-6 and np.abs(few.mu - every.mu).max() < 1e-6
-    report = gp.verify(mission, few, full_state=False)
-    assert report["plan_free_space"].passed
+    assert V.check_free_space(mission, few).passed
     assert few.margins["obstacles"]["where"].startswith("workspace.")
 
 
@@ -784,8 +835,7 @@ def test_obstacles_are_cleared_by_every_robot():
     # margins are slacks beyond the built-in safety of 1e-7 of the workspace size (30 m here); IPOPT meets
     # rows to 1e-8 of it, so the true clearance is positive
     assert plan.margins["obstacles"]["min"] >= -1e-8 * 30 - 1e-12
-    report = gp.verify(problem, plan, full_state=False)
-    assert report["plan_free_space"].passed and report["plan_separation"].passed
+    assert V.check_free_space(problem, plan).passed and V.check_separation(problem, plan).passed
     run = gp.track(problem, plan)
     assert run.passed and run.min_clearance > 0
 
@@ -852,7 +902,7 @@ def test_an_infeasible_verdict_among_obstacles_is_tried_again_from_wider_routes(
     assert again.iterations == seen[0][1] + seen[1][1]
     clear = [mission.workspace.clearance(mu_w, 0.0).min() for mu_w, _ in seen]
     assert clear[1] > clear[0]  # the second route keeps farther from the obstacles
-    assert gp.verify(mission, again, full_state=False)["plan_free_space"].passed
+    assert V.check_free_space(mission, again).passed
 
     def always_infeasible(self, *args):
         plan = real(self, *args)
@@ -1109,9 +1159,9 @@ def test_a_leg_ends_in_a_cell_its_formation_fits_in():
     mission = base.replace(target=gp.Target(mu=[17.0, 0.0], sigma=7.3))
     plan = gp.plan(mission)
     assert plan.success and plan.cells[-1] == len(mission.workspace.free_cells) - 1
-    report = gp.verify(mission, plan, full_state=False)
-    for name in ("plan_target", "plan_free_space", "plan_separation"):
-        assert report[name].passed, report[name].detail
+    for check in (V.check_target, V.check_free_space, V.check_separation):
+        result = check(mission, plan)
+        assert result.passed, result.detail
 
 
 def test_a_given_schedule_is_checked_against_the_corridor():
@@ -1139,7 +1189,7 @@ def test_a_minimum_time_plan_at_its_lower_bound_is_tracked():
     plan = gp.plan(mission)
     assert plan.T == pytest.approx(3.0, rel=1e-6)
     assert plan.mismatch(mission) is None
-    assert gp.verify(mission, plan, full_state=False)["plan_horizon"].passed
+    assert V.check_horizon(mission, plan).passed
 
 
 def test_bounds_far_outside_the_corridor_change_nothing():

@@ -1,6 +1,8 @@
 """Group behaviours and the N-robot closed loop against closed forms, the paper's example
 (sec. 4.1), Propositions 2-4, and measured fault behaviour."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -23,7 +25,15 @@ def paper_energy_closed_form():
     return phase1 + phase2
 
 
+@functools.lru_cache(maxsize=None)
+def paper_run_invariant_bound():
+    """The paper's example simulated with dt = 1e-3 and the invariant bound (the default), made
+    once for the two tests that read it (a SimulationResult; they only read it)."""
+    return gp.simulate(PAPER_Q0, paper_track(), 2.0, control_period=0.01, dt=1e-3)
+
+
 # ---------------------------------------------------------------- the paper's example, sec. 4.1
+@pytest.mark.xdist_group("paper_run")  # the tests of that run share a worker: it is made once
 def test_paper_example_group_state_at_1s_and_2s():
     """mu(1) = (10, 0), sigma(1) = 0.4, mu(2) = (15, 0) to 1e-6. The behaviour is pure
     feed-forward, so all error is the robots' RK4 error: measured 8.8e-7 with dt = 0.01 and
@@ -35,16 +45,17 @@ def test_paper_example_group_state_at_1s_and_2s():
     # every robot inside the paper's circle sqrt(N sigma(t)) at every integration step
     assert r.margin.size == 2001 and r.min_margin > 0
     # the invariant bound: the outermost robot stays exactly on the circle sqrt(rho* sigma)
-    r_inv = gp.simulate(PAPER_Q0, paper_track(), 2.0, control_period=0.01, dt=1e-3)
+    r_inv = paper_run_invariant_bound()
     assert r_inv.rho == pytest.approx(2.0959, abs=1e-4)
     assert np.abs(r_inv.margin).max() <= 1e-9
     # energy against the closed form of the two fields
     assert r.energy_total == pytest.approx(paper_energy_closed_form(), rel=1e-9)
 
 
-def test_paper_example_preserves_shape(paper_q0):
+@pytest.mark.xdist_group("paper_run")  # the tests of that run share a worker: it is made once
+def test_paper_example_preserves_shape():
     """Proposition 4 along the simulated run: pairwise distance ratios and directions constant."""
-    r = gp.simulate(paper_q0, paper_track(), 2.0, control_period=0.01, dt=1e-3)
+    r = paper_run_invariant_bound()
     iu = np.triu_indices(10, 1)
     v = (r.positions[:, :, None, :] - r.positions[:, None, :, :])[:, iu[0], iu[1]]
     length = np.linalg.norm(v, axis=2)

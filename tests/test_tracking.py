@@ -32,6 +32,7 @@ def squeeze():
     return mission, gp.plan(mission)
 
 
+@pytest.mark.xdist_group("squeeze")  # the tests of the squeeze plan share a worker: it is made once
 def test_default_control_period_divides_the_knot_spacing(squeeze):
     """Knots 0.125 s apart: the default period is the largest <= 0.01 s that divides it,
     0.125 / 13; the robots' held velocities then change only at knots and the run realises the
@@ -45,6 +46,7 @@ def test_default_control_period_divides_the_knot_spacing(squeeze):
     assert run.closest_pair >= certified - 1e-9
 
 
+@pytest.mark.xdist_group("squeeze")  # the tests of the squeeze plan share a worker: it is made once
 def test_a_forced_period_is_checked_not_trusted(squeeze):
     """A forced period of 0.01 s does not divide the knot spacing: the run is not exact, and what
     it promises is measured rather than assumed. The separation monitor (every integration step)
@@ -66,6 +68,7 @@ def test_a_forced_period_is_checked_not_trusted(squeeze):
     # divide T, up to 1 s, keep every promise on this mission)
 
 
+@pytest.mark.xdist_group("squeeze")  # the tests of the squeeze plan share a worker: it is made once
 def test_a_control_period_that_does_not_divide_the_horizon_is_refused(squeeze):
     """T = 5 s: 1.9 s periods would end the run at 5.7 s, the robots driven on past the plan (a
     free-space mission's run reported 'every promise kept' 6.75 m from its target, having flown
@@ -104,6 +107,14 @@ def test_the_target_tolerance_is_relative_to_the_group_not_to_the_workspace_or_t
 def tunnel():
     mission = gp.load_problem(PROBLEMS / "paper_tunnel.toml")
     return mission, gp.plan(mission)
+
+
+@pytest.fixture(scope="module")
+def tunnel_run(tunnel):
+    """The shipped tunnel plan tracked as planned (no faults, the default period), made once for
+    the tests that read that run."""
+    mission, plan = tunnel
+    return gp.track(mission, plan)
 
 
 def test_a_wall_across_the_tunnel_breaks_the_free_space_promise(tunnel):
@@ -145,13 +156,13 @@ def test_a_safe_faulty_run_passes(tunnel):
     assert not run.exact and run.tracking_error >= 0.05 - 1e-9  # the fault acts: g starts 0.05 off
 
 
-def test_promises_are_booleans_in_json(tunnel):
+@pytest.mark.xdist_group("tunnel_run")  # the tests of the tunnel's nominal run share a worker: it is made once
+def test_promises_are_booleans_in_json(tunnel_run):
     """The target promise's kept was a numpy bool and the command line's JSON wrote it as 1.0; its
     detail said "missed the target" when the target was reached."""
     import json
 
-    mission, plan = tunnel
-    run = gp.track(mission, plan)
+    run = tunnel_run
     target = json.loads(json.dumps(run.summary(), default=float))["promises"]["target"]
     assert target["kept"] is True and target["detail"].startswith("reached the target")
 
@@ -196,6 +207,7 @@ def test_a_delayed_broadcast_is_predicted_to_the_robots_time(tunnel):
         gp.track(mission, plan, faults=gp.Faults(delay=3, predict="yes"), snapshots=0)
 
 
+@pytest.mark.xdist_group("zigzag")  # with test_planner's test of its plan: one worker, the plan made once
 def test_a_run_under_the_eigenvalue_floor_breaks_its_promise():
     """constraints.min_eigenvalue was a plan constraint only: a tracked run never measured it
     (a run at lambda_min 0.06 against 0.2 reported 'every promise kept'). The zig-zag plan keeps
@@ -204,8 +216,7 @@ def test_a_run_under_the_eigenvalue_floor_breaks_its_promise():
     recorded robots at the control instants."""
     import test_planner
 
-    mission = test_planner._zigzag_with_floor()
-    plan = gp.plan(mission)
+    mission, plan = test_planner._zigzag_plan()
     run = gp.track(mission, plan, control_period=0.05)  # divides the knot spacing 0.75 s
     flat = next(p for p in run.promises if p.name == "degeneracy")
     assert run.passed and flat.kept and flat.worst >= -1e-6 * 0.2
@@ -266,7 +277,8 @@ def test_a_plan_with_knots_off_one_grid_is_refused_at_the_default_period(tunnel)
     assert not run.exact and "energy" not in [p.name for p in run.promises]
 
 
-def test_a_corner_cut_between_two_steps_breaks_the_free_space_promise(tunnel):
+@pytest.mark.xdist_group("tunnel_run")  # the tests of the tunnel's nominal run share a worker: it is made once
+def test_a_corner_cut_between_two_steps_breaks_the_free_space_promise(tunnel, tunnel_run):
     """paper_tunnel's knots 24-26 moved by (0.401, 0.166): at every integration step each robot is
     in the free space, but robot 9 cuts the tunnel's corner by ~1 mm between two steps (the
     plan's exact segment test, plan_free_space, sees it: 0.0139 of interval 25 outside). The run
@@ -289,7 +301,7 @@ def test_a_corner_cut_between_two_steps_breaks_the_free_space_promise(tunnel):
     free = next(p for p in run.promises if p.name == "free space")
     assert not free.kept and free.count >= 1 and "robot 9" in free.detail
     assert free.worst < 0 and 1.25 - 0.02 <= free.t <= 1.25 + 0.03
-    assert next(p for p in gp.track(mission, plan, snapshots=0).promises if p.name == "free space").kept
+    assert next(p for p in tunnel_run.promises if p.name == "free space").kept
 
 
 def test_a_delay_too_long_to_extrapolate_names_the_delay_not_the_noise(tunnel):

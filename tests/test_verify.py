@@ -21,6 +21,14 @@ def gather():
     return mission, gp.plan(mission, intervals=20)
 
 
+@pytest.fixture(scope="module")
+def gather_report(gather):
+    """gp.verify of the untouched gather plan (no full-state reference), made once for the tests
+    that read it."""
+    mission, plan = gather
+    return gp.verify(mission, plan, full_state=False)
+
+
 def tampered(plan, *, mu=None, Phi=None, times=None):
     """A copy of the plan with some knots changed and its energy recomputed (self-consistent)."""
     out = copy.copy(plan)
@@ -31,13 +39,14 @@ def tampered(plan, *, mu=None, Phi=None, times=None):
     return out
 
 
-def test_an_untouched_plan_passes_every_plan_check(gather):
-    mission, plan = gather
-    report = gp.verify(mission, plan, full_state=False)
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
+def test_an_untouched_plan_passes_every_plan_check(gather_report):
+    report = gather_report
     for name in ("plan_target", "plan_free_space", "plan_separation", "plan_energy"):
         assert report[name].passed, report[name].detail
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_a_moved_target_fails_plan_target(gather):
     """The final mean moved by (3, 3), the plan otherwise consistent: only the check that compares
     the planned robots' moments at T with the mission's target can see it."""
@@ -49,6 +58,7 @@ def test_a_moved_target_fails_plan_target(gather):
     assert "target at t = 12" in report["plan_target"].detail and report["plan_target"].value > 0.1
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_a_wrong_waypoint_fails_plan_target(gather):
     mission, plan = gather
     Phi = plan.Phi.copy()
@@ -57,6 +67,7 @@ def test_a_wrong_waypoint_fails_plan_target(gather):
     assert not report["plan_target"].passed and "waypoints[0] at t = 6" in report["plan_target"].detail
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_a_segment_through_the_wall_fails_plan_free_space(gather):
     """Knot 7's mean moved 2 m up (the group still consistent): robots' segments leave the corridor
     (the gate's wall). The exact per-robot segment check names the robot and the interval."""
@@ -68,6 +79,7 @@ def test_a_segment_through_the_wall_fails_plan_free_space(gather):
     assert not check.passed and "leave the free space" in check.detail and "interval" in check.detail
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_a_squeezed_knot_fails_plan_separation(gather):
     """Knot 12 squeezed to a fifth in both directions: pairs come closer than the separation, at a
     time inside the intervals around that knot."""
@@ -94,6 +106,7 @@ def test_a_faster_plan_fails_plan_speed():
     assert not check.passed and check.value > 8.0
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_a_wrong_energy_fails_plan_energy(gather):
     mission, plan = gather
     cheap = copy.copy(plan)
@@ -201,6 +214,7 @@ def test_a_full_state_motion_counts_only_if_it_keeps_every_pair_apart():
     assert full["energy"] < plan.energy  # the relaxation's optimum is at most the group plan's
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_no_feasible_reference_is_not_a_verdict(gather, monkeypatch):
     """When neither start converges to a feasible motion, full_state_constrained is n/a: not a
     pass (its value is NaN, the table says n/a) and not a failure of the plan."""
@@ -221,17 +235,19 @@ def test_no_feasible_reference_is_not_a_verdict(gather, monkeypatch):
     assert " n/a " in report.table()
 
 
-def test_a_plan_for_another_horizon_fails_plan_horizon(gather):
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
+def test_a_plan_for_another_horizon_fails_plan_horizon(gather, gather_report):
     """A plan reaching the target at t = 12 verified against the same mission with T = 24 (the
     waypoint at t = 6 still on a knot) used to pass every check (plan_target looked at the
     plan's own T)."""
     mission, plan = gather
-    assert gp.verify(mission, plan, full_state=False)["plan_horizon"].passed
+    assert gather_report["plan_horizon"].passed
     later = gp.verify(mission.replace(T=2 * mission.T), plan, full_state=False)
     check = later["plan_horizon"]
     assert not check.passed and check.value == pytest.approx(12.0) and "T = 24" in check.detail
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_a_plan_below_the_eigenvalue_floor_fails_plan_degeneracy(gather):
     """constraints.min_eigenvalue was never verified. gather_spread's plan narrows to
     lambda_min(Sigma) = 0.1 at t = 6 (its target spread; planned with the default floor): a
@@ -250,6 +266,7 @@ def test_a_plan_below_the_eigenvalue_floor_fails_plan_degeneracy(gather):
     assert check.value == pytest.approx(own, rel=1e-9)
 
 
+@pytest.mark.xdist_group("gather")  # the tests of the gather plan share a worker: it is made once
 def test_verify_and_export_name_bad_arguments(gather, tmp_path):
     """Raw AttributeError / TypeError / ValueError before; now InputErrors naming the argument."""
     mission, plan = gather
