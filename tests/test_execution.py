@@ -23,7 +23,7 @@ def kinds(result):
 def test_nothing_is_detected_without_faults_and_the_rest_of_the_plan_is_reproduced(tunnel):
     """Re-planning every 0.25 s from an unperturbed state, keeping the earlier plan's cell
     schedule, gives back the rest of the same plan (Bellman): energy 1 to 1e-9 of the plan."""
-    result = gp.execute(tunnel, replan_every=0.25)
+    result = gp.execute(tunnel, replan_every=0.25, deadline=math.inf)
     assert result.passed and not result.detections and len(result.replans) == 8
     assert result.energy / result.nominal_energy == pytest.approx(1.0, abs=1e-9)
 
@@ -34,7 +34,7 @@ def test_no_false_detection_under_noise_and_delay(tunnel):
     node expects, but not by the detection threshold: nobody is declared stuck or lost."""
     for seed in range(3):
         result = gp.execute(tunnel, replan_every=0.25, buffer=0.03,
-                            faults=gp.Faults(broadcast_noise=0.02, delay=3, seed=seed))
+                            faults=gp.Faults(broadcast_noise=0.02, delay=3, seed=seed), deadline=math.inf)
         assert result.detections == []
 
 
@@ -42,7 +42,7 @@ def test_no_false_detection_under_noise_and_delay(tunnel):
 def test_a_robot_stuck_from_the_start_is_declared_after_the_set_number_of_periods(tunnel):
     for periods in (1, 3):
         result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(9,)),
-                            detection=gp.Detection(periods=periods))
+                            detection=gp.Detection(periods=periods), deadline=math.inf)
         assert kinds(result) == [(9, "stuck")]
         assert result.detections[0][0] == pytest.approx(periods * 0.01, abs=1e-9)
 
@@ -82,7 +82,7 @@ def test_a_stuck_robot_inside_the_formation_makes_the_re_plan_infeasible_and_the
     """Robot 0 (5, 5) sits inside the formation: no line separates the others' hull from it, so the
     re-planned mission is infeasible; the group is held where it is (it stops) instead of
     pretending, and the run fails naming the constraint. The command line exits 1."""
-    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(0,), stuck_at=0.3))
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(0,), stuck_at=0.3), deadline=math.inf)
     assert result.held and "obstacles constraint" in result.hold_reason and "stuck robot 0" in result.hold_reason
     assert not result.passed and result.min_clearance > 0
     res = subprocess.run([sys.executable, "-m", "groupplan", "track", gp.missions.path("paper_tunnel"), "--replan",
@@ -102,14 +102,15 @@ def test_the_group_pauses_from_a_stuck_declaration_until_a_re_plan_avoids_it():
     is refused by the start check in milliseconds instead of seconds of IPOPT."""
     mission = gp.missions.load("s_bend")
     faults = gp.Faults(stuck=(16, 21, 28, 29, 31, 34, 35), stuck_at=0.6981112645761138)
-    result = gp.execute(mission, replan_every=1.0, buffer=0.05, faults=faults)
+    result = gp.execute(mission, replan_every=1.0, buffer=0.05, faults=faults, deadline=math.inf)
     assert {i for _, i, _ in result.detections} == set(faults.stuck)
     assert all(abs(t - 0.71) < 1e-9 for t, _, _ in result.detections)
     assert result.held and "stuck robot 16 meets the robots' convex hull" in result.hold_reason
     assert result.replans[-1]["seconds"] < 0.5
     assert result.closest_pair >= mission.constraints.separation and result.min_clearance > 0
     # 3 periods of 0.01 s at the closing speed: the pair loses at most ~0.015 m of its 0.35 m
-    slow = gp.execute(mission, replan_every=1.0, buffer=0.05, faults=faults, detection=gp.Detection(periods=3))
+    slow = gp.execute(mission, replan_every=1.0, buffer=0.05, faults=faults, detection=gp.Detection(periods=3),
+                      deadline=math.inf)
     assert all(abs(t - 0.73) < 1e-9 for t, _, _ in slow.detections) and slow.held
     assert 0.33 < slow.closest_pair < mission.constraints.separation
 
@@ -129,13 +130,13 @@ def test_a_scheduled_re_plan_that_fails_leaves_the_old_plan_in_force(tunnel, mon
         raise gp.InfeasibleProblemError("the corridor constraint (made to fail by the test)")
 
     monkeypatch.setattr(gp.GroupOCP, "solve", failing)
-    result = gp.execute(tunnel, replan_every=0.25)
+    result = gp.execute(tunnel, replan_every=0.25, deadline=math.inf)
     assert [r["status"] for r in result.replans[1:]] == ["infeasible"] * 7  # at 0.25, 0.5, ..., 1.75 s
     assert not any(r["used"] for r in result.replans[1:])
     assert result.passed and not result.held
     assert result.energy / result.nominal_energy == pytest.approx(1.0, abs=1e-9)
     calls.clear()
-    stuck = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(4,), stuck_at=0.3))
+    stuck = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(stuck=(4,), stuck_at=0.3), deadline=math.inf)
     assert stuck.held and "made to fail by the test" in stuck.hold_reason and not stuck.passed
 
 
@@ -167,10 +168,10 @@ def test_a_broadcast_that_noise_takes_outside_g_is_ignored_not_a_crash(tunnel):
     many periods. Such a broadcast is no group state (eq. 34 needs sigma > 0): the robots keep the
     last one they could use, the count is reported, and the run is judged by its promises (here it
     breaks them) instead of raising an input error mid-run."""
-    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(broadcast_noise=0.3, seed=1))
+    result = gp.execute(tunnel, replan_every=0.25, faults=gp.Faults(broadcast_noise=0.3, seed=1), deadline=math.inf)
     assert result.rejected_broadcasts > 0
     assert result.summary_row()["rejected_broadcasts"] == result.rejected_broadcasts
-    clean = gp.execute(tunnel, replan_every=0.25)
+    clean = gp.execute(tunnel, replan_every=0.25, deadline=math.inf)
     assert clean.rejected_broadcasts == 0
 
 
@@ -210,7 +211,7 @@ def test_when_no_robot_is_left_the_run_is_held_and_fails_naming_it_not_a_crash(t
     re-plan (the moments of no robots are undefined). The run holds, fails naming why, and the
     command line exits 1 with one line."""
     for faults in (gp.Faults(dropouts=((0.5, tuple(range(10))),)), gp.Faults(stuck=tuple(range(10)), stuck_at=0.5)):
-        result = gp.execute(tunnel, replan_every=0.25, faults=faults)
+        result = gp.execute(tunnel, replan_every=0.25, faults=faults, deadline=math.inf)
         assert result.held and "no robots left" in result.hold_reason and not result.passed
         assert {p.name for p in result.broken} >= {"robots", "target"}
     res = subprocess.run([sys.executable, "-m", "groupplan", "track", gp.missions.path("paper_tunnel"), "--replan",
@@ -224,7 +225,7 @@ def test_a_control_period_that_does_not_divide_the_knot_spacing_is_refused(tunne
     for bad in (0.03, 0.2):
         with pytest.raises(gp.InputError, match=r"control_period = .* must divide the knot spacing 0\.05"):
             gp.execute(tunnel, control_period=bad)
-    assert gp.execute(tunnel, control_period=0.025).passed
+    assert gp.execute(tunnel, control_period=0.025, deadline=math.inf).passed
 
 
 def test_execute_keeps_the_speed_limit_and_says_when_it_breaks(tunnel):
@@ -233,9 +234,9 @@ def test_execute_keeps_the_speed_limit_and_says_when_it_breaks(tunnel):
     plan = gp.plan(tunnel)
     fastest = float(np.linalg.norm(plan.robot_velocities(plan.times[:-1]), axis=-1).max())
     limited = tunnel.replace(constraints=tunnel.constraints.replace(max_speed=1.001 * fastest))
-    nominal = gp.execute(limited)
+    nominal = gp.execute(limited, deadline=math.inf)
     assert nominal.passed and "speed" in {p.name for p in nominal.promises}
-    noisy = gp.execute(limited, faults=gp.Faults(broadcast_noise=0.05, seed=0))
+    noisy = gp.execute(limited, faults=gp.Faults(broadcast_noise=0.05, seed=0), deadline=math.inf)
     speed = next(p for p in noisy.promises if p.name == "speed")
     assert not speed.kept and speed.worst < 0
 
@@ -430,7 +431,7 @@ def test_a_scheduled_re_plan_that_would_lower_the_buffer_is_skipped(tunnel):
     # without faults the robots keep their buffer (their closest pair and radius ride on its
     # bound): no re-plan is skipped. (Before, the slack was counted against the robots: re-plans
     # at 1.25, 1.5 and 1.75 s were skipped, "robot radius 0.1137 < 0.115", with 0.0152 of room.)
-    nominal = gp.execute(tunnel, replan_every=0.25, buffer=0.03)
+    nominal = gp.execute(tunnel, replan_every=0.25, buffer=0.03, deadline=math.inf)
     assert nominal.passed and [r["status"] for r in nominal.replans[1:]] == ["optimal"] * 7
     run = _buffered_tunnel_run(tunnel)
     run._replan(0.0, "schedule")  # the start: all of the buffer is there
