@@ -16,6 +16,7 @@ def load(name):
     return module
 
 
+@pytest.mark.xdist_group("figures")  # the examples that draw share a worker: matplotlib loads once
 def test_paper_tunnel(tmp_path):
     """Sec. 4.1: mu(0) = (5.1, 5.7), sigma(0) = 7.3; (10, 0, 0.4) at 1 s, (15, 0, 0.4) at 2 s;
     the paper's radius is 2 at 1 s (sqrt(10 * 0.4)), the tight one sqrt(2.10 * 0.4) = 0.92."""
@@ -40,6 +41,7 @@ def test_stabilize(tmp_path):
     assert (tmp_path / "stabilize.png").exists()
 
 
+@pytest.mark.xdist_group("figures")  # the examples that draw share a worker: matplotlib loads once
 def test_track_ellipse(tmp_path):
     n = load("track_ellipse").run(tmp_path)
     assert n["error_0"] > 0.5  # it really starts displaced
